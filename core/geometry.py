@@ -223,3 +223,14 @@ def resample_rotations(R: np.ndarray, t_src: np.ndarray, t_dst: np.ndarray) -> n
         return np.repeat(np.asarray(R, dtype=np.float64), len(i), axis=0)
     w = np.broadcast_to(w.reshape((-1,) + (1,) * (q.ndim - 2)), (len(i),) + q.shape[1:-1])
     return quat_to_matrix(slerp_quat(q[i], q[i + 1], w))
+
+
+def best_rotation(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    """Kabsch: the rotations M (..., 3, 3) minimising sum_n w_n ||b_n - M a_n||^2 for point sets
+    a, b (..., N, 3) with optional weights w (..., N); a proper rotation (det +1) always."""
+    bw = b if w is None else b * np.asarray(w)[..., None]
+    H = np.swapaxes(bw, -1, -2) @ a
+    U, _, Vt = np.linalg.svd(H)
+    D = np.ones(H.shape[:-1])
+    D[..., 2] = np.sign(np.linalg.det(U @ Vt))
+    return (U * D[..., None, :]) @ Vt

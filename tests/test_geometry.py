@@ -154,3 +154,20 @@ def test_empty_and_single(n):
     R = geometry.random_rotations(max(n, 1), _rng())[:n]
     assert geometry.matrix_to_quat(R).shape == (n, 4)
     assert geometry.matrix_to_axis_angle(R).shape == (n, 3)
+
+
+def test_best_rotation_recovers_rotations_and_never_reflects():
+    from core.geometry import best_rotation, random_rotations
+
+    rng = np.random.default_rng(3)
+    R = random_rotations(4, rng)
+    a = rng.normal(size=(4, 30, 3))
+    b = a @ np.swapaxes(R, 1, 2) + rng.normal(0, 1e-3, (4, 30, 3))
+    assert np.allclose(best_rotation(a, b), R, atol=1e-2)
+    w = np.ones((4, 30))
+    w[:, :10] = 0.0  # zero-weight points do not count
+    b_bad = b.copy()
+    b_bad[:, :10] = rng.normal(size=(4, 10, 3))
+    assert np.allclose(best_rotation(a, b_bad, w), R, atol=1e-2)
+    mirrored = a * [1.0, 1.0, -1.0]  # the best orthogonal map is a reflection: a rotation is returned
+    assert np.allclose(np.linalg.det(best_rotation(a, mirrored)), 1.0)

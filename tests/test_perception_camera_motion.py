@@ -68,6 +68,63 @@ def test_solve_pair_on_projected_points(translate):
         assert np.rad2deg(np.arccos(np.clip(pm.trans_dir @ true_dir, -1, 1))) < 5.0
 
 
+def _pairs(K, steps, c_steps=None, seed=2):
+    """Matches of a static scene for a camera turning by ``steps`` (P, 3, 3) and moving ``c_steps``."""
+    rng = np.random.default_rng(seed)
+    X = rng.uniform([-30, -6, 3], [30, 3, 12], (3000, 3))
+    R, c, out = np.eye(3), np.zeros(3), []
+    for k, dR in enumerate(steps):
+        R1 = R @ dR
+        c1 = c if c_steps is None else c + c_steps[k]
+        p0, p1 = _project(X, R, c, K), _project(X, R1, c1, K)
+        inside = np.all((p0 >= 0) & (p0 < [W, H]) & (p1 >= 0) & (p1 < [W, H]), axis=1)  # what a tracker sees
+        p0, p1 = p0[inside], p1[inside]
+        out.append(PairTracks(p0, p1 + rng.normal(0, 0.05, p1.shape)))
+        R, c = R1, c1
+    return out
+
+
+@pytest.mark.parametrize("guess_factor", [0.8, 1.5])
+def test_the_focal_length_is_measured_from_a_rotating_camera(guess_factor):
+    from core.perception.camera_motion import assemble_motion, pair_rng
+
+    K_true = intrinsics_matrix(F, W, H)
+    # a slow pan with some tilt (a fast one under a badly wrong guess shows parallax-like residuals
+    # and is solved with the essential matrix, which does not measure f)
+    steps = [rot_y(np.deg2rad(0.5)) @ rot_x(np.deg2rad(0.2 * np.sin(k / 3))) for k in range(30)]
+    pairs = _pairs(K_true, steps)
+    f0 = guess_factor * F
+    K0 = intrinsics_matrix(f0, W, H)
+    motions = [solve_pair(p, K0, 1.0, rng=pair_rng(t)) for t, p in enumerate(pairs)]
+    guessed = assemble_motion(motions + [None], 31, f0)
+    measured = assemble_motion(motions + [None], 31, f0, estimate_focal=True)
+    assert guessed.focal_px == f0 and "focal" not in guessed.extra
+    assert measured.extra["focal"]["estimated"] and abs(measured.focal_px / F - 1) < 0.04, measured.focal_px
+    # the rotations are re-expressed for the measured focal length: the pan comes out right
+    true = np.stack(steps)
+    err_guess = np.median(_rot_err_deg(guessed.dR[:30], true))
+    err = np.median(_rot_err_deg(measured.dR[:30], true))
+    assert err < 0.02 and err_guess > 0.05, (err, err_guess)  # 0.5 deg steps, 20-50 % focal error
+
+
+def test_the_focal_guess_stays_without_rotation_to_measure_it():
+    from core.perception.camera_motion import assemble_motion, pair_rng
+
+    K = intrinsics_matrix(F, W, H)
+    f0 = 1.5 * F
+    K0 = intrinsics_matrix(f0, W, H)
+    # a camera that only moves sideways: every pair shows parallax, none is a pure rotation
+    dolly = _pairs(K, [np.eye(3)] * 20, [np.array([0.1, 0.0, 0.02])] * 20)
+    m = assemble_motion([solve_pair(p, K0, 1.0, rng=pair_rng(t)) for t, p in enumerate(dolly)], 21, f0,
+                        estimate_focal=True)  # fmt: skip
+    assert m.focal_px == f0 and not m.extra["focal"]["estimated"]
+    # a few rotating pairs are not enough
+    few = _pairs(K, [rot_y(np.deg2rad(1.5))] * 4)
+    m = assemble_motion([solve_pair(p, K0, 1.0, rng=pair_rng(t)) for t, p in enumerate(few)], 5, f0,
+                        estimate_focal=True)  # fmt: skip
+    assert m.focal_px == f0 and "informative" in m.extra["focal"]["reason"]
+
+
 def test_camera_sources_agree_with_conventions(tmp_path):
     rng = np.random.default_rng(2)
     T = 12
@@ -182,3 +239,17 @@ def test_heading_drift_over_ten_seconds_of_panning(rendered):
     total = np.rad2deg(rotation_angle(clip.R_cam[0].T @ clip.R_cam[-1]))
     assert total > 100.0  # it really panned
     assert drift < 2.0, drift
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_the_focal_length_measured_on_rendered_panning(rendered):
+    clip = rendered["long_pan"]
+    info = probe_video(clip.path)
+    frames = (f for _, f in iter_frames(clip.path, info=info))
+    guess = 1.6 * clip.focal_px
+    cm = estimate_camera_motion(frames, info.frame_count, info.width, info.height, guess, estimate_focal=True)
+    assert abs(cm.focal_px / clip.focal_px - 1) < 0.08, (cm.focal_px, clip.focal_px)
+    R_est = integrate_angular_velocity(cm.dR, clip.R_cam[0])
+    drift = np.rad2deg(rotation_angle(heading_of(R_est[-1]).T @ heading_of(clip.R_cam[-1])))
+    assert drift < 6.0, drift  # with the guess kept the 100+ deg pan would come out ~40 deg short

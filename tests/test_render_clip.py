@@ -227,3 +227,9 @@ def test_benchmark_builds_and_resumes(tmp_path, monkeypatch):
     assert os.path.getmtime(tmp_path / index["clips"][0]["video"]) == stamp
     with open(tmp_path / benchmark.INDEX_NAME) as f:
         assert json.load(f)["clips"] == again["clips"] == index["clips"]
+    # another format for the same clip name is a different clip: rendered again, not skipped
+    logs.clear()
+    other = benchmark.build_benchmark(
+        "unused", str(tmp_path), **{**kw, "max_clips": 1, "formats": ((64, 48, 30),)}
+    )
+    assert "skipped" not in logs[0] and other["clips"][0]["width"] == 64

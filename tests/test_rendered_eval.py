@@ -148,3 +148,55 @@ def test_the_noise_fit_moves_the_simulation_towards_the_measured_residuals() -> 
     assert tomllib.loads(text)["data"]["simulation"]["swap_len"] == [1, 30]
     with pytest.raises(ValueError):
         fit_noise([], sim)
+
+
+def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets(small_benchmark) -> None:
+    from core.cliff import weak_cam_to_translation
+    from core.heading import yaw_angle
+    from core.model.conditions import observations_to_conditions
+    from core.result import load_result
+    from core.training.detector_windows import detector_window, load_detector_clips
+    from core.training.simulation import SimConfig, sample_window
+    from core.training.simulation.synthetic import synthetic_clips
+    from core.training.train import make_sampler
+
+    clips = load_detector_clips([str(small_benchmark)], log=lambda *_: None)
+    assert [c.name for c in clips] == ["c0_static", "c1_panning"]
+    # 1 s of motion each: 31 frames at 30 Hz, the 60 fps video taken on every second frame
+    assert clips[0].num_frames == 31 and clips[1].num_frames == 31
+    sim = sample_window(
+        synthetic_clips(np.random.default_rng(0), 2, 120), np.random.default_rng(0), 40, SimConfig()
+    )
+    with np.load(small_benchmark / "observations" / "c0_static.npz") as z:
+        obs = {k: z[k] for k in z.files}
+    cond, valid, info = observations_to_conditions(obs)
+    truth = load_result(small_benchmark / "c0_static_truth.npz")
+
+    w = detector_window(clips[0], np.random.default_rng(0), 40)  # the whole clip, padded to 40
+    assert {k: (v.shape, v.dtype) for k, v in w.items()} == {k: (v.shape, v.dtype) for k, v in sim.items()}
+    n, v = 31, w["valid"][:31]
+    assert not w["valid"][n:].any() and not w["body_pose_mask"][n:].any()  # padding
+    # the conditions are the add-on's own: detected keypoints and boxes, the guessed focal length
+    for k in cond:
+        assert np.allclose(w[k][:n], cond[k]), k
+    assert w["focal_px"][0] == pytest.approx(info["focal_px"]) and np.array_equal(v, valid)
+    # weak_cam decodes to the true camera-space pelvis through the box the network sees
+    t = weak_cam_to_translation(w["weak_cam"][:n][v], info["box"][v], info["focal_px"], info["image_size"])
+    assert np.allclose(t, w["transl_c"][:n][v], atol=1e-4)
+    assert np.allclose(w["transl_c"][:n], truth.transl_c, atol=1e-4)
+    # the 2D target is the truth's projection through the renderer's lens
+    assert np.allclose(w["kp2d_px"][:n], truth.kp2d[:, :, :2], atol=1e-2)
+
+    for seed in range(3):  # a shorter window starts anywhere, with W re-anchored to its first camera
+        w = detector_window(clips[0], np.random.default_rng(seed), 12)
+        assert np.allclose(w["cam_t"][0], 0.0, atol=1e-5) and abs(yaw_angle(w["cam_R"][:1])[0]) < 1e-5
+        assert w["valid"].all()
+
+    data = {"source": "simulation_synthetic", "window": 40,
+            "detector": {"dirs": [str(small_benchmark)], "fraction": 1.0}}  # fmt: skip
+    guessed = clips[0].focal_px  # both clips are 320x180: the same guess
+    assert make_sampler(data, "train")(np.random.default_rng(0))["focal_px"][0] == pytest.approx(guessed)
+    # validation never draws detector windows (the held-out benchmark is the real-data test)
+    assert make_sampler(data, "val")(np.random.default_rng(0))["focal_px"][0] != pytest.approx(guessed)
+    with pytest.raises(ValueError, match="fraction"):
+        make_sampler({**data, "detector": {"dirs": [str(small_benchmark)], "fraction": 2.0}}, "train")

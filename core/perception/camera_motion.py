@@ -22,13 +22,21 @@ Conventions (DESIGN.md): ``dR_t = R_t^T R_{t+1}`` with R camera-to-world, so for
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
 from ..errors import InputFormatError
+from ..geometry import axis_angle_to_matrix, best_rotation
 from ..progress import CancelToken, ProgressFn, no_progress
+from .focal_estimate import (
+    FOCAL_FACTORS,
+    MIN_FLOW_PX,
+    at_factor,
+    best_focal,
+    focal_sweep,
+)
 
 TRACK_WIDTH = 480  # px; tracking resolution (speed), results are mapped back to full pixels
 _MAX_CORNERS = 300
@@ -153,18 +161,6 @@ def _bearings(p: np.ndarray, K: np.ndarray) -> np.ndarray:
     return x / np.linalg.norm(x, axis=1, keepdims=True)
 
 
-def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotation(s) M minimising sum ||b - M a||: a, b (..., N, 3) -> (..., 3, 3)."""
-    H = np.einsum("...ni,...nj->...ij", b, a)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.zeros(H.shape)
-    D[..., 0, 0] = 1.0
-    D[..., 1, 1] = 1.0
-    D[..., 2, 2] = d
-    return U @ D @ Vt
-
-
 def fit_rotation(
     x0: np.ndarray, x1: np.ndarray, thresh_rad: float, rng: np.random.Generator, iters: int = 64
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -172,14 +168,14 @@ def fit_rotation(
     n = len(x0)
     idx = rng.integers(0, n, size=(iters, 2))
     idx = idx[idx[:, 0] != idx[:, 1]]
-    Ms = _kabsch(x0[idx], x1[idx])
+    Ms = best_rotation(x0[idx], x1[idx])
     res = np.linalg.norm(x1[None] - x0[None] @ Ms.transpose(0, 2, 1), axis=-1)
     inl = res < thresh_rad
     best = inl[np.argmax(inl.sum(1))]
     for _ in range(2):  # refit on inliers, re-select
-        M = _kabsch(x0[best], x1[best])
+        M = best_rotation(x0[best], x1[best])
         best = np.linalg.norm(x1 - x0 @ M.T, axis=1) < thresh_rad
-    return _kabsch(x0[best], x1[best]), best
+    return best_rotation(x0[best], x1[best]), best
 
 
 def _outside_box(p: np.ndarray, box: np.ndarray | None, margin: float = 1.1) -> np.ndarray:
@@ -196,6 +192,10 @@ class PairMotion:
     trans_valid: bool
     inliers: int
     flow_px: float  # median background flow at tracking scale (static detection)
+    # rotation-only fits for each candidate focal length (focal_estimate.FOCAL_FACTORS): cost (F,)
+    # and rotation vectors (F, 3), float32, kept where the pair moved enough to measure f
+    focal_cost: np.ndarray | None = None
+    focal_rotvec: np.ndarray | None = None
 
 
 def _sampson(E: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
@@ -264,7 +264,11 @@ def solve_pair(
                 # x_{t+1} = R x_t + t  =>  x_t = R^T x_{t+1} - R^T t: dR = R^T, motion -R^T t
                 d = -R.T @ t
                 return PairMotion(R.T, d / np.linalg.norm(d), True, int(m.sum()), flow)
-    return PairMotion(M.T, np.zeros(3), False, n_rot, flow)
+    sweep: tuple = (None, None)
+    if flow >= MIN_FLOW_PX:  # a rotation large enough to tell focal lengths apart
+        cost, rotvec = focal_sweep(p0[inl_rot], p1[inl_rot], float(K[0, 0]), K[:2, 2], scale)
+        sweep = (cost.astype(np.float32), rotvec.astype(np.float32))
+    return PairMotion(M.T, np.zeros(3), False, n_rot, flow, *sweep)
 
 
 def pair_rng(t: int) -> np.random.Generator:
@@ -272,14 +276,48 @@ def pair_rng(t: int) -> np.random.Generator:
     return np.random.default_rng([0, t])
 
 
+def refocus_pairs(
+    motions: list[PairMotion | None], focal_px: float
+) -> tuple[list[PairMotion | None], float, dict]:
+    """Measure the focal length from the pairs' focal sweeps (core.perception.focal_estimate) ->
+    (the pairs re-expressed for it, focal px, info). The rotation-only pairs (the only ones with a
+    sweep: parallax would bias f) take their rotation refitted at the measured focal length. The
+    pairs solved with the essential matrix keep theirs: its translation absorbs most of a wrong
+    focal length, and rescaling their rotations to first order tripled the camera-rotation error
+    of orbiting clips on the rendered benchmark. With a badly wrong guess a fast pan shows
+    parallax-like residuals and is solved with the essential matrix: it then counts for nothing."""
+    idx = [t for t, pm in enumerate(motions) if pm is not None and pm.focal_cost is not None]
+    costs = np.array([motions[t].focal_cost for t in idx]).reshape(-1, len(FOCAL_FACTORS))
+    f_new, info = best_focal(costs, focal_px)
+    if not info["estimated"]:
+        return motions, float(focal_px), info
+    factor = info["factor"]
+    out: list[PairMotion | None] = []
+    for pm in motions:
+        if pm is not None and pm.focal_rotvec is not None:
+            pm = replace(pm, dR=axis_angle_to_matrix(at_factor(pm.focal_rotvec, factor)))
+        out.append(pm)
+    return out, f_new, info
+
+
 def assemble_motion(
-    motions: list[PairMotion | None], T: int, focal_px: float, detect_static: bool = True
+    motions: list[PairMotion | None],
+    T: int,
+    focal_px: float,
+    detect_static: bool = True,
+    estimate_focal: bool = False,
 ) -> CameraMotion:
     """The T-frame CameraMotion from the solved pairs (t, t+1) in order (None: not measurable).
 
     A pair that cannot be measured (too few background tracks) copies the nearest measured pair's
     motion with confidence 0: a camera keeps turning over a blurred frame more often than it stops.
+    ``estimate_focal``: ``focal_px`` is a guess; the rotating pairs' focal costs may replace it
+    (core.perception.focal_estimate), the rotation-only pairs refitted at it; the result's focal_px is
+    the one used and ``extra['focal']`` says how it was found.
     """
+    extra: dict = {}
+    if estimate_focal:
+        motions, focal_px, extra["focal"] = refocus_pairs(list(motions), focal_px)
     dR = np.tile(np.eye(3), (T, 1, 1))
     tdir = np.zeros((T, 3))
     tval = np.zeros(T, bool)
@@ -310,11 +348,10 @@ def assemble_motion(
     if is_static:
         out = static_motion(T, focal_px, source="estimate")
         out.confidence = conf
-        out.extra["median_flow_px"] = valid_flows
+        out.extra.update(extra, median_flow_px=valid_flows)
         return out
-    return CameraMotion(
-        dR, tdir, tval, conf, False, float(focal_px), "estimate", {"median_flow_px": valid_flows}
-    )
+    extra["median_flow_px"] = valid_flows
+    return CameraMotion(dR, tdir, tval, conf, False, float(focal_px), "estimate", extra)
 
 
 def solve_pairs(
@@ -355,10 +392,12 @@ def estimate_camera_motion(
     progress: ProgressFn = no_progress,
     cancel: CancelToken | None = None,
     track_width: int = TRACK_WIDTH,
+    estimate_focal: bool = False,
 ) -> CameraMotion:
     """Camera motion over an iterable of T BGR frames (consumed once, streaming).
 
-    ``boxes`` (T, 3) optional person boxes to mask. See :class:`CameraMotion`.
+    ``boxes`` (T, 3) optional person boxes to mask; ``estimate_focal``: ``focal_px`` is a guess
+    to be measured (see :func:`assemble_motion`). See :class:`CameraMotion`.
     """
     from ..frames import intrinsics_matrix
 
@@ -376,4 +415,4 @@ def estimate_camera_motion(
         if t % 20 == 0:
             progress("Camera motion", t / max(T, 1))
     progress("Camera motion", 1.0)
-    return assemble_motion(motions, T, focal_px)
+    return assemble_motion(motions, T, focal_px, estimate_focal=estimate_focal)

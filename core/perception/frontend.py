@@ -284,7 +284,9 @@ def run_frontend(
     else:
         progress("Camera motion", 0.0)  # the pairs were solved while reading; the rest is quick
         solve_waiting(final=True)
-        camera = assemble_motion(pair_motions, T, f)
+        # with no focal length from the user, the rotating frame pairs measure it (focal_estimate)
+        camera = assemble_motion(pair_motions, T, f, estimate_focal=guessed)
+        f = camera.focal_px
         progress("Camera motion", 1.0)
         cancel.check()
     progress("Perception", 1.0)

@@ -51,6 +51,8 @@ def make_sampler(data: dict, split: str) -> Sampler:
 
     data.source: 'simulation' (mocap cache + core.training.simulation), 'simulation_synthetic'
     (the simulation on its procedural clips) or 'synthetic' (core.evaluation.synthetic walks).
+    data.detector {dirs, fraction}: for 'train', that fraction of the windows comes from the real
+    front end on rendered training-subject clips (core.training.detector_windows).
     """
     length = int(data.get("window", 120))
     source = data.get("source", "simulation")
@@ -73,7 +75,23 @@ def make_sampler(data: dict, split: str) -> Sampler:
         load_motion_cache = _motion_cache_loader()
         clips = load_motion_cache(data["cache_dir"], split)
     pool = ClipPool(clips, sim_cfg.kind_weights, sim_cfg.min_clip_frames)
-    return lambda rng: sample_window(pool, rng, length, sim_cfg)
+    det = data.get("detector", {})
+    fraction = float(det.get("fraction", 0.0))
+    if split != "train" or fraction <= 0:
+        return lambda rng: sample_window(pool, rng, length, sim_cfg)
+    # detector-in-the-loop: a share of the training windows comes from the real front end on renders
+    from .detector_windows import DetectorPool, load_detector_clips
+
+    if not 0 < fraction <= 1:
+        raise ValueError(f"data.detector.fraction must be in (0, 1], got {fraction}")
+    detected = DetectorPool(load_detector_clips(list(det.get("dirs", [])), log=lambda *_: None))
+
+    def mixed(rng: np.random.Generator) -> dict:
+        if rng.random() < fraction:
+            return detected.window(rng, length, sim_cfg)
+        return sample_window(pool, rng, length, sim_cfg)
+
+    return mixed
 
 
 def _motion_cache_loader() -> Callable:

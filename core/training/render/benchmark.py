@@ -169,6 +169,20 @@ def _clip_done(out_dir: str, name: str) -> bool:
     return True
 
 
+def _same_clip(entry: dict | None, item: PlannedClip) -> bool:
+    """Whether an index entry was rendered from the planned clip (a plan with other ``--seconds``
+    reuses names for other frames)."""
+    if entry is None:
+        return False
+    have = (
+        entry.get("start_frame_30hz"),
+        entry.get("stop_frame_30hz"),
+        entry.get("width"),
+        entry.get("height"),
+    )
+    return have == (item.start, item.stop, item.width, item.height) and entry.get("fps") == item.fps
+
+
 def render_planned(clip, item: PlannedClip, out_dir: str, settings=None, progress: ProgressFn = no_progress):
     """Render one planned clip from its motion clip -> (truth Result, RenderStats, entry for the index)."""
     from .clip_render import render_clip, sample_look
@@ -253,7 +267,7 @@ def build_benchmark(
     }  # fmt: skip
     for n, item in enumerate(plan):
         cancel.check()
-        if _clip_done(out_dir, item.name) and item.name in old:
+        if _clip_done(out_dir, item.name) and _same_clip(old.get(item.name), item):
             index["clips"].append(old[item.name])
             log(f"[{n + 1}/{len(plan)}] {item.name}: present, skipped")
             continue

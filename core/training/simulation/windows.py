@@ -178,7 +178,6 @@ def _observe(
     length: int,
     cfg: SimConfig,
 ) -> dict[str, np.ndarray]:
-    n = len(pelvis)
     cam_R, cam_t = track.R, track.c
     proj = project_keypoints(kp3d, cam_R, cam_t, intr)
     uv = proj[..., :2]
@@ -204,27 +203,49 @@ def _observe(
     }
     targets["kp2d_px"] = uv
     targets["box"] = box
+    extra = {"camera_kind": track.kind, "shaken": track.shaken, "speed": motion.meta.get("speed", 1.0),
+             "mirrored": motion.meta.get("mirrored", False)}  # fmt: skip
+    return pack_window(conditions, targets, visible, length, intr.focal_px, intr.image_size,
+                       motion.rest_joints, cfg, extra)  # fmt: skip
 
+
+def pack_window(
+    conditions: dict[str, np.ndarray],
+    targets: dict[str, np.ndarray],
+    visible: np.ndarray,
+    length: int,
+    focal_px: float,
+    image_size: np.ndarray,
+    rest_joints: np.ndarray,
+    cfg: SimConfig,
+    extra: dict,
+) -> dict[str, np.ndarray]:
+    """n frames of conditions (n, ...), targets (n, ...) and visibility (n,) -> the window dict of
+    ``length`` >= n frames (padded; masks False on the padding). ``extra``: camera_kind (a name),
+    shaken, speed, mirrored, kept when ``cfg.extra_info``."""
+    n = len(visible)
     dtype = np.dtype(cfg.dtype)
     out: dict[str, np.ndarray] = {}
     for name, a in conditions.items():
         out[name] = _pad(a, length, _IDENTITY_6D if name == "cam_angvel" else 0.0).astype(dtype)
     for name in list(spec.OUTPUTS) + list(spec.GROUND_TRUTH):
         out[name] = _pad(targets[name], length).astype(dtype)
-    out["focal_px"] = np.array([intr.focal_px], dtype=dtype)
-    out["image_size"] = intr.image_size.astype(dtype)
-    out["rest_joints"] = np.asarray(motion.rest_joints[:22], dtype=dtype)
+    out["focal_px"] = np.array([focal_px], dtype=dtype)
+    out["image_size"] = np.asarray(image_size).astype(dtype)
+    out["rest_joints"] = np.asarray(rest_joints[:22], dtype=dtype)
 
     real = _pad(np.ones(n, dtype=bool), length, False)
-    valid = _pad(visible, length, False)
+    valid = _pad(np.asarray(visible, bool), length, False)
     out["valid"] = valid
     for name in spec.OUTPUTS:
         out[f"{name}_mask"] = (valid if name in _NEEDS_VIEW else real).copy()
     if cfg.extra_info:
-        out["camera_kind"] = np.array(CAMERA_KIND_NAMES.index(track.kind), dtype=np.int64)
-        out["shaken"] = np.array(track.shaken)
-        out["speed"] = np.array(motion.meta.get("speed", 1.0), dtype=dtype)
-        out["mirrored"] = np.array(bool(motion.meta.get("mirrored", False)))
+        kind = extra.get("camera_kind", "static")
+        out["camera_kind"] = np.array(CAMERA_KIND_NAMES.index(kind) if kind in CAMERA_KIND_NAMES else -1,
+                                      dtype=np.int64)  # fmt: skip
+        out["shaken"] = np.array(bool(extra.get("shaken", False)))
+        out["speed"] = np.array(extra.get("speed", 1.0), dtype=dtype)
+        out["mirrored"] = np.array(bool(extra.get("mirrored", False)))
     return out
 
 

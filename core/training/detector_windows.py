@@ -1,0 +1,162 @@
+"""Detector-in-the-loop training windows: the add-on's own perception front end run on rendered
+clips of training subjects (core.training.render.benchmark --split train), cut into windows of the
+simulation's format (core.window_spec) with targets from the clips' ground truth.
+
+The conditions are exactly what the add-on feeds the network (core.model.conditions on the cached
+observations: detected keypoints and boxes, BlazePose's 3D landmarks, camera rotation and
+translation cue from the pixels, the focal length the add-on guesses), so the network learns the
+front end's real errors (swaps, the BlazePose hip bias, drift) instead of only the simulated ones.
+The targets use that guessed focal length too: the decoder turns weak_cam back into a camera-space
+translation through the same box feature at inference, so the target is the weak_cam that decodes
+to the true translation.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputFormatError
+from ..keypoint_layout import keypoints_3d
+from ..model.conditions import observations_to_conditions
+from ..result import Result, load_result
+from ..skeleton import forward_kinematics
+from .simulation.cameras import Intrinsics, anchor_of, reanchor_points, reanchor_rotations
+from .simulation.config import SimConfig
+from .simulation.observations import project_keypoints
+from .simulation.targets import build_targets
+from .simulation.windows import pack_window
+
+
+@dataclass
+class DetectorClip:
+    """One rendered clip at the network's 30 Hz: the front end's conditions and the truth.
+
+    conditions {name: (N, ...)} float32; valid (N,) where the front end found the person; box (N, 3)
+    pixels; focal_px the add-on's focal length; local_rot (N, 22, 3, 3), pelvis_w (N, 3), cam_R
+    (N, 3, 3), cam_t (N, 3) the truth in the clip's W; true_focal_px the renderer's lens.
+    """
+
+    name: str
+    conditions: dict[str, np.ndarray]
+    valid: np.ndarray
+    box: np.ndarray
+    focal_px: float
+    image_size: np.ndarray
+    local_rot: np.ndarray
+    pelvis_w: np.ndarray
+    cam_R: np.ndarray
+    cam_t: np.ndarray
+    rest_joints: np.ndarray
+    body_scale: float
+    true_focal_px: float
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.valid)
+
+
+def detector_clip(
+    obs: dict[str, np.ndarray], truth: Result, name: str = "", meta: dict | None = None
+) -> DetectorClip:
+    """Cached front-end observations of a rendered clip (core.evaluation.rendered.observe_clip) and
+    its truth Result -> a DetectorClip at 30 Hz (the truth taken on the network's frames)."""
+    from ..evaluation.evaluate import net_rate_step
+    from ..evaluation.synthetic import default_rest_joints
+
+    conditions, valid, info = observations_to_conditions(obs)
+    k = slice(None, None, net_rate_step(float(truth.mocap_framerate)))
+    local_rot = truth.local_rotations()[k, :22]
+    n = min(len(valid), len(local_rot))
+    if n < 2:
+        raise InputFormatError(f"The clip '{name}' has fewer than 2 frames at 30 Hz.")
+    return DetectorClip(
+        name=name,
+        conditions={key: a[:n] for key, a in conditions.items()},
+        valid=valid[:n],
+        box=np.asarray(info["box"])[:n],
+        focal_px=float(info["focal_px"]),
+        image_size=np.asarray(info["image_size"], np.float64),
+        local_rot=local_rot[:n],
+        pelvis_w=np.asarray(truth.pelvis_w)[k][:n],
+        cam_R=np.asarray(truth.cam_R)[k][:n],
+        cam_t=np.asarray(truth.cam_t)[k][:n],
+        rest_joints=default_rest_joints(float(truth.body_scale))[:22],
+        body_scale=float(truth.body_scale),
+        true_focal_px=float(truth.focal_px),
+        meta=dict(meta or {}),
+    )
+
+
+def load_detector_clips(dirs: Sequence[str], log=print) -> list[DetectorClip]:
+    """Every clip of the rendered folders ``dirs`` (each with an index.json) as a DetectorClip; the
+    front end runs once per clip and its observations are cached in ``<dir>/observations/``.
+    Clips where the front end finds nobody are left out (and logged)."""
+    from ..evaluation.rendered import load_index, observe_clip
+
+    out = []
+    for d in dirs:
+        for clip in load_index(d):
+            obs, _ = observe_clip(d, clip)
+            if obs is None:
+                log(f"{clip['name']}: the front end found nobody; left out")
+                continue
+            truth = load_result(os.path.join(d, clip["truth"]))
+            out.append(detector_clip(obs, truth, clip["name"], clip))
+    if not out:
+        raise InputFormatError(
+            f"No rendered clip with a person in {', '.join(dirs)}: render training-subject clips first "
+            "(python -m core.training.render.benchmark --split train --out DIR)."
+        )
+    return out
+
+
+def detector_window(
+    clip: DetectorClip, rng: np.random.Generator, length: int, config: SimConfig | None = None
+) -> dict[str, np.ndarray]:
+    """A random window of ``length`` frames (fewer for a short clip, padded) from a DetectorClip ->
+    the simulation's window dict (core.training.simulation.windows.pack_window), W re-anchored to
+    the window's first camera as the simulation does."""
+    cfg = config or SimConfig()
+    N = clip.num_frames
+    n = min(int(length), N)
+    a = int(rng.integers(0, N - n + 1))
+    s = slice(a, a + n)
+    A, c0 = anchor_of(clip.cam_R[a], clip.cam_t[a])
+    cam_R = reanchor_rotations(clip.cam_R[s], A)
+    cam_t = reanchor_points(clip.cam_t[s], A, c0)
+    local_rot = clip.local_rot[s].copy()
+    local_rot[:, 0] = reanchor_rotations(local_rot[:, 0], A)
+    pelvis = reanchor_points(clip.pelvis_w[s], A, c0)
+    global_rot, joints = forward_kinematics(local_rot, clip.rest_joints, pelvis)
+    kp3d = keypoints_3d(global_rot, joints, clip.body_scale)
+    size = clip.image_size.astype(int)
+    true_intr = Intrinsics(clip.true_focal_px, int(size[0]), int(size[1]))
+    valid, box = clip.valid[s], clip.box[s]
+    targets = build_targets(local_rot, pelvis, joints, cam_R, cam_t, box, valid, clip.focal_px,
+                            clip.image_size, clip.body_scale, cfg.fps, cfg.contact_speed)  # fmt: skip
+    targets["kp2d_px"] = project_keypoints(kp3d, cam_R, cam_t, true_intr)[..., :2]
+    targets["box"] = np.where(valid[:, None], box, 0.0)
+    conditions = {k: v[s] for k, v in clip.conditions.items()}
+    extra = {"camera_kind": clip.meta.get("camera_kind", ""), "shaken": clip.meta.get("shaken", False)}
+    return pack_window(conditions, targets, valid, int(length), clip.focal_px, clip.image_size,
+                       clip.rest_joints, cfg, extra)  # fmt: skip
+
+
+class DetectorPool:
+    """DetectorClips drawn in proportion to their length."""
+
+    def __init__(self, clips: Sequence[DetectorClip]):
+        if not clips:
+            raise InputFormatError("A detector pool needs at least one clip.")
+        self.clips = list(clips)
+        frames = np.array([c.num_frames for c in self.clips], np.float64)
+        self._cdf = np.cumsum(frames / frames.sum())
+
+    def window(self, rng: np.random.Generator, length: int, config: SimConfig | None = None) -> dict:
+        i = int(min(np.searchsorted(self._cdf, rng.random(), side="right"), len(self.clips) - 1))
+        return detector_window(self.clips[i], rng, length, config)
