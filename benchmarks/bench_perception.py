@@ -50,10 +50,9 @@ def _fps(n: int, seconds: float) -> float:
 
 
 def bench(path: str) -> dict:
-    from core.frames import intrinsics_matrix
     from core.geometry import rotation_angle
     from core.perception.blazepose_onnx import BlazePoseOnnxDetector
-    from core.perception.camera_motion import FeatureTracker, solve_pairs
+    from core.perception.camera_motion import FeatureTracker, PairSolver
     from core.perception.frontend import run_frontend
     from core.perception.video import iter_frames, probe_video
 
@@ -78,9 +77,11 @@ def bench(path: str) -> dict:
     t = time.perf_counter()
     pairs = [p for p in (tr.push(fr) for fr in frames) if p is not None]
     row["tracking"] = _fps(len(frames), time.perf_counter() - t)
-    K = intrinsics_matrix(f, info.width, info.height)
     t = time.perf_counter()
-    solve_pairs(pairs, len(frames), K, tr.scale)
+    solver = PairSolver(f, info.width, info.height, tr.scale, focal_known=True)
+    for p in pairs:
+        solver.add(p, None, None)
+    solver.finish(len(frames))
     row["solve"] = _fps(len(frames), time.perf_counter() - t)
     del frames
 

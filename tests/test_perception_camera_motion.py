@@ -125,6 +125,42 @@ def test_the_focal_guess_stays_without_rotation_to_measure_it():
     assert m.focal_px == f0 and "informative" in m.extra["focal"]["reason"]
 
 
+def test_a_slightly_translating_camera_keeps_its_rotation_when_the_focal_length_is_known():
+    from core.perception.camera_motion import pair_rng
+
+    K = intrinsics_matrix(F, W, H)
+    # a drifting pan: 0.6 deg and 1 cm of sideways travel per frame, too little parallax for the
+    # strict test, enough to bias a rotation-only fit
+    steps = [rot_y(np.deg2rad(0.6))] * 20
+    pairs = _pairs(K, steps, [np.array([0.01, 0.0, 0.0])] * 20, seed=5)
+    true = np.stack(steps)
+    err = {}
+    for known in (False, True):
+        ms = [solve_pair(p, K, 1.0, rng=pair_rng(t), focal_known=known) for t, p in enumerate(pairs)]
+        err[known] = np.mean(_rot_err_deg(np.stack([m.dR for m in ms]), true))
+        if known:  # the lower bar takes the rotation, not the translation direction
+            assert all(m.trans_valid == (np.linalg.norm(m.trans_dir) > 0) for m in ms)
+    assert err[True] < 0.5 * err[False] and err[True] < 0.04, err
+
+
+def test_the_pair_solver_measures_the_focal_length_then_solves_with_it():
+    from core.perception.camera_motion import PairSolver
+
+    K_true = intrinsics_matrix(F, W, H)
+    steps = [rot_y(np.deg2rad(0.5)) @ rot_x(np.deg2rad(0.2 * np.sin(k / 3))) for k in range(30)]
+    solver = PairSolver(1.3 * F, W, H, 1.0, estimate_focal=True)
+    for p in _pairs(K_true, steps):
+        solver.add(p, None, None)
+    cm = solver.finish(31)
+    assert cm.extra["focal"]["estimated"] and cm.extra["focal"]["from_pairs"] == 30
+    assert abs(cm.focal_px / F - 1) < 0.04 and solver.focal_known
+    assert np.median(_rot_err_deg(cm.dR[:30], np.stack(steps))) < 0.02
+    # a user's focal length is used as it is
+    known = PairSolver(F, W, H, 1.0, focal_known=True)
+    known.add(_pairs(K_true, steps[:1])[0], None, None)
+    assert known.finish(2).focal_px == F and "focal" not in known.finish(2).extra
+
+
 def test_camera_sources_agree_with_conventions(tmp_path):
     rng = np.random.default_rng(2)
     T = 12

@@ -11,8 +11,11 @@ with RANSAC on bearing vectors:
 
 The rotation model is kept while its median residual is at the noise level (``_PARALLAX_PX``) or
 not clearly worse than the essential model's (``_GENERAL_GAIN``); otherwise translation parallax
-is measurable, the essential model is used and only then is ``trans_valid`` set. Confidence is
-the chosen model's inlier count. A clip whose background barely moves in 95 % of the frame pairs
+is measurable, the essential model is used and only then is ``trans_valid`` set. When the focal
+length is known (the user's, or measured by :class:`PairSolver` from the first pairs), the
+essential model's rotation is taken from a lower bar (``_ROTATION_PARALLAX_PX``,
+``_ROTATION_GAIN``): a slightly translating camera otherwise drifts. Confidence is the chosen
+model's inlier count. A clip whose background barely moves in 95 % of the frame pairs
 (median flow < ``_STATIC_FLOW_PX``) is reported static with identity rotations.
 
 Conventions (DESIGN.md): ``dR_t = R_t^T R_{t+1}`` with R camera-to-world, so for bearings
@@ -44,6 +47,14 @@ _FB_MAX_ERR = 0.5  # px at tracking scale; forward-backward consistency
 _INLIER_PX = 0.75  # px at tracking scale; RANSAC thresholds
 _PARALLAX_PX = 0.15  # px at tracking scale; rotation-only residual above which translation may show
 _GENERAL_GAIN = 3.0  # ... and the essential model's residual must be this many times smaller
+# With the focal length known (the user's, or measured), the essential matrix's rotation is taken
+# from a lower bar: a camera that translates a little is fitted by the rotation-only model with its
+# translation turned into rotation (0.19-0.25 deg per frame on rendered orbiting and handheld
+# clips, 8-18 deg of drift); the essential model's rotation needs the right K. Its translation
+# direction is still only trusted above the two bars above.
+_ROTATION_PARALLAX_PX = 0.05
+_ROTATION_GAIN = 1.5
+CALIBRATION_PAIRS = 300  # pairs whose tracks are kept until the focal length is measured (~3 MB)
 _MIN_TRACKS = 12
 _STATIC_FLOW_PX = 0.15  # px at tracking scale; median background flow of a tripod shot
 _STATIC_FRACTION = 0.95
@@ -235,6 +246,7 @@ def solve_pair(
     box0=None,
     box1=None,
     rng: np.random.Generator | None = None,
+    focal_known: bool = False,
 ) -> PairMotion | None:
     """Camera motion between two frames from their matches, or None if too few background tracks.
 
@@ -254,18 +266,21 @@ def solve_pair(
     M, inl_rot = fit_rotation(x0, x1, _INLIER_PX / f_track, rng)
     n_rot = int(inl_rot.sum())
     rot_res = float(np.median(np.linalg.norm(x1[inl_rot] - x0[inl_rot] @ M.T, axis=1))) * f_track
-    if rot_res > _PARALLAX_PX and len(p0) >= _MIN_TRACKS:
+    low_bar = focal_known and rot_res > _ROTATION_PARALLAX_PX
+    if (rot_res > _PARALLAX_PX or low_bar) and len(p0) >= _MIN_TRACKS:
         E, inl = cv2.findEssentialMat(p0, p1, K, method=cv2.USAC_ACCURATE, prob=0.999, threshold=thresh_px)
         if E is not None and E.shape == (3, 3) and inl is not None and int(inl.sum()) >= _MIN_TRACKS:
             m = inl.ravel() > 0
             e_res = float(np.median(_sampson(E, x0[m], x1[m]))) * f_track
-            if rot_res > _GENERAL_GAIN * e_res:
+            parallax = rot_res > _PARALLAX_PX and rot_res > _GENERAL_GAIN * e_res
+            if parallax or (low_bar and rot_res > _ROTATION_GAIN * e_res):
                 R, t = _decompose(E, x0[m], x1[m], M)
                 # x_{t+1} = R x_t + t  =>  x_t = R^T x_{t+1} - R^T t: dR = R^T, motion -R^T t
                 d = -R.T @ t
-                return PairMotion(R.T, d / np.linalg.norm(d), True, int(m.sum()), flow)
+                d = d / np.linalg.norm(d) if parallax else np.zeros(3)  # a direction only from clear parallax
+                return PairMotion(R.T, d, parallax, int(m.sum()), flow)
     sweep: tuple = (None, None)
-    if flow >= MIN_FLOW_PX:  # a rotation large enough to tell focal lengths apart
+    if flow >= MIN_FLOW_PX and not focal_known:  # a rotation large enough to tell focal lengths apart
         cost, rotvec = focal_sweep(p0[inl_rot], p1[inl_rot], float(K[0, 0]), K[:2, 2], scale)
         sweep = (cost.astype(np.float32), rotvec.astype(np.float32))
     return PairMotion(M.T, np.zeros(3), False, n_rot, flow, *sweep)
@@ -354,32 +369,63 @@ def assemble_motion(
     return CameraMotion(dR, tdir, tval, conf, False, float(focal_px), "estimate", extra)
 
 
-def solve_pairs(
-    pairs: list[PairTracks],
-    T: int,
-    K: np.ndarray,
-    scale: float,
-    boxes: np.ndarray | None = None,
-    progress: ProgressFn = no_progress,
-    cancel: CancelToken | None = None,
-    detect_static: bool = True,
-    stage: str = "Camera motion",
-) -> CameraMotion:
-    """Solve a list of consecutive pairs and assemble a CameraMotion for T frames.
+class PairSolver:
+    """Solves the frame pairs (t, t+1) in order as they come and assembles the CameraMotion.
 
-    ``boxes`` (T, 3) person boxes (cx, cy, s) in pixels, s = 0 where no person.
+    ``focal_known``: the focal length is the user's, so the essential matrix's rotation is taken
+    from the lower bar (``_ROTATION_GAIN``) at once. ``estimate_focal``: it is a guess; the first
+    ``CALIBRATION_PAIRS`` pairs' tracks are kept, and when they are in (or at the end of a shorter
+    video) the focal length is measured from their rotation-only fits (core.perception.focal_estimate).
+    If it is (or the pairs confirm the guess), those pairs are solved again with it, and the later
+    ones too, from the lower bar; if there is too little to tell, the guess stays and
+    :meth:`finish` measures it from all the pairs (refocus_pairs, rotation-only pairs only).
+    Only the first pairs' tracks are ever held, so memory does not grow with the video.
     """
-    motions: list[PairMotion | None] = []
-    for t, tr in enumerate(pairs[: max(T - 1, 0)]):
-        if cancel is not None:
-            cancel.check()
-        b0 = None if boxes is None else boxes[t]
-        b1 = None if boxes is None else boxes[t + 1]
-        motions.append(solve_pair(tr, K, scale, b0, b1, pair_rng(t)))
-        if t % 20 == 0:
-            progress(stage, t / max(T - 1, 1))
-    progress(stage, 1.0)
-    return assemble_motion(motions, T, float(K[0, 0]), detect_static)
+
+    def __init__(
+        self, focal_px: float, width: int, height: int, scale: float, focal_known: bool = False,
+        estimate_focal: bool = False,
+    ) -> None:  # fmt: skip
+        from ..frames import intrinsics_matrix
+
+        self._K_of = lambda f: intrinsics_matrix(f, width, height)
+        self.focal_px, self.scale = float(focal_px), float(scale)
+        self.K = self._K_of(self.focal_px)
+        self.focal_known = bool(focal_known)
+        self._calibrating = bool(estimate_focal) and not self.focal_known
+        self.focal_info: dict | None = None
+        self.motions: list[PairMotion | None] = []
+        self._kept: list[tuple] = []
+
+    def add(self, tracks: PairTracks, box0: np.ndarray | None, box1: np.ndarray | None) -> None:
+        """Solve the next pair (its frames' person boxes masked out)."""
+        t = len(self.motions)
+        self.motions.append(solve_pair(tracks, self.K, self.scale, box0, box1, pair_rng(t), self.focal_known))
+        if self._calibrating:
+            self._kept.append((tracks, box0, box1))
+            if len(self._kept) >= CALIBRATION_PAIRS:
+                self._calibrate()
+
+    def _calibrate(self) -> None:
+        costs = [m.focal_cost for m in self.motions if m is not None and m.focal_cost is not None]
+        f_new, self.focal_info = best_focal(np.array(costs).reshape(-1, len(FOCAL_FACTORS)), self.focal_px)
+        if self.focal_info.get("confirmed"):  # measured, or the guess held up: solve with it as known
+            self.focal_px, self.K, self.focal_known = f_new, self._K_of(f_new), True
+            self.focal_info["from_pairs"] = len(self._kept)
+            self.motions = [solve_pair(tr, self.K, self.scale, b0, b1, pair_rng(t), True)
+                            for t, (tr, b0, b1) in enumerate(self._kept)]  # fmt: skip
+        self._calibrating, self._kept = False, []
+
+    def finish(self, T: int, detect_static: bool = True) -> CameraMotion:
+        """The T-frame CameraMotion (focal_px: the one the pairs were solved with)."""
+        if self._calibrating:  # a video shorter than the calibration
+            self._calibrate()
+        if self.focal_info is not None and not self.focal_info.get("confirmed"):
+            return assemble_motion(self.motions, T, self.focal_px, detect_static, estimate_focal=True)
+        out = assemble_motion(self.motions, T, self.focal_px, detect_static)
+        if self.focal_info is not None:
+            out.extra["focal"] = self.focal_info
+        return out
 
 
 def estimate_camera_motion(
@@ -397,22 +443,18 @@ def estimate_camera_motion(
     """Camera motion over an iterable of T BGR frames (consumed once, streaming).
 
     ``boxes`` (T, 3) optional person boxes to mask; ``estimate_focal``: ``focal_px`` is a guess
-    to be measured (see :func:`assemble_motion`). See :class:`CameraMotion`.
+    to be measured, else it is known (see :class:`PairSolver`). See :class:`CameraMotion`.
     """
-    from ..frames import intrinsics_matrix
-
     tracker = FeatureTracker(width, height, track_width)
-    K = intrinsics_matrix(focal_px, width, height)
-    motions: list[PairMotion | None] = []
+    solver = PairSolver(focal_px, width, height, tracker.scale, not estimate_focal, estimate_focal)
     for t, frame in enumerate(frames):
         if cancel is not None:
             cancel.check()
         box = None if boxes is None else boxes[t]
         pair = tracker.push(frame, box)
         if pair is not None:  # solved at once: only per-frame results are kept
-            motions.append(solve_pair(pair, K, tracker.scale, boxes[t - 1] if boxes is not None else None, box,
-                                      pair_rng(t - 1)))  # fmt: skip
+            solver.add(pair, boxes[t - 1] if boxes is not None else None, box)
         if t % 20 == 0:
             progress("Camera motion", t / max(T, 1))
     progress("Camera motion", 1.0)
-    return assemble_motion(motions, T, focal_px, estimate_focal=estimate_focal)
+    return solver.finish(T)

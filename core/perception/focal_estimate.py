@@ -9,8 +9,9 @@ with the focal length at each of ``FOCAL_FACTORS`` times the guess; the summed r
 video have their minimum at the true focal length. A tripod shot, a camera that only translates,
 or too few informative pairs give no clear minimum, and the guess stays.
 
-The rotation-only pairs then take the rotation fitted at the measured focal length (kept per
-candidate); the pairs solved with the essential matrix keep theirs (see camera_motion.refocus_pairs).
+core.perception.camera_motion.PairSolver measures it on the first pairs and solves them again
+with it; where those are too few to tell, the rotation-only pairs of the whole video take the
+rotation fitted at the measured focal length (kept per candidate; camera_motion.refocus_pairs).
 """
 
 from __future__ import annotations
@@ -58,7 +59,9 @@ def focal_sweep(
 
 def best_focal(costs: np.ndarray, guess_px: float, factors: np.ndarray = FOCAL_FACTORS) -> tuple[float, dict]:
     """The focal length from the rotation-only pairs' costs (P, F) -> (focal px, info). The guess is
-    kept unless ``MIN_PAIRS`` pairs give a minimum inside the candidate range that beats it clearly."""
+    kept unless ``MIN_PAIRS`` pairs give a minimum inside the candidate range that beats it clearly.
+    info['confirmed']: the returned focal length is supported by the pairs (measured, or a guess
+    that no candidate beats clearly); absent when there was too little to tell."""
     costs = np.asarray(costs, np.float64).reshape(-1, len(factors))
     info: dict = {"pairs": int(len(costs)), "estimated": False, "factor": 1.0}
     if len(costs) < MIN_PAIRS:
@@ -72,13 +75,13 @@ def best_focal(costs: np.ndarray, guess_px: float, factors: np.ndarray = FOCAL_F
         info["reason"] = "no minimum inside the candidate range"
         return float(guess_px), info
     if total[i] > (1.0 - _MIN_GAIN) * at_guess:
-        info["reason"] = "no candidate clearly better than the guess"
+        info.update(reason="no candidate clearly better than the guess", confirmed=True)
         return float(guess_px), info
     # parabola through the minimum and its neighbours, in log focal length
     lx = np.log(factors[i - 1 : i + 2])
     a, b, _ = np.polyfit(lx, total[i - 1 : i + 2], 2)
     log_f = float(np.clip(-b / (2 * a), lx[0], lx[2])) if a > 0 else float(lx[1])
-    info.update(estimated=True, factor=float(np.exp(log_f)), reason="")
+    info.update(estimated=True, confirmed=True, factor=float(np.exp(log_f)), reason="")
     return float(guess_px * np.exp(log_f)), info
 
 

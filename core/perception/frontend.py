@@ -21,9 +21,8 @@ import numpy as np
 
 from ..cliff import box_from_keypoints
 from ..errors import InputFormatError, NoPersonError
-from ..frames import intrinsics_matrix
 from ..progress import CancelToken, ProgressFn, no_progress, scaled
-from .camera_motion import TRACK_WIDTH, CameraMotion, FeatureTracker, assemble_motion, pair_rng, solve_pair
+from .camera_motion import TRACK_WIDTH, CameraMotion, FeatureTracker, PairSolver
 from .camera_sources import static_camera
 from .intrinsics import resolve_focal_px
 from .keypoint_correction import correct_keypoints
@@ -194,10 +193,11 @@ def run_frontend(
         frame_box.update(
             {start + i: (b_all[i] if ok_all[i] and b_ok[i] else None) for i in range(stop - start)}
         )
-    pair_motions: list = []
+    solver: PairSolver | None = None
     if camera_source == "estimate":
         tracker = FeatureTracker(W, H, track_width)
-        K = intrinsics_matrix(f, W, H)
+        # with no focal length from the user, the first rotating frame pairs measure it (focal_estimate)
+        solver = PairSolver(f, W, H, tracker.scale, focal_known=not guessed, estimate_focal=guessed)
         # pairs (video frames a, b) wait here until the detector has boxed both frames, then are
         # solved with those boxes masked out: only a few frames of point tracks are ever held
         waiting: collections.deque = collections.deque()
@@ -206,9 +206,8 @@ def run_frontend(
         def solve_waiting(final: bool = False) -> None:
             while waiting and (final or (waiting[0][0] in frame_box and waiting[0][1] in frame_box)):
                 a, b, pair = waiting.popleft()
-                n = len(pair_motions)
                 box_a = frame_box.pop(a, None)
-                pair_motions.append(solve_pair(pair, K, tracker.scale, box_a, frame_box.get(b), pair_rng(n)))
+                solver.add(pair, box_a, frame_box.get(b))
 
         def track(index: int, frame: np.ndarray) -> None:
             hint = None
@@ -284,8 +283,7 @@ def run_frontend(
     else:
         progress("Camera motion", 0.0)  # the pairs were solved while reading; the rest is quick
         solve_waiting(final=True)
-        # with no focal length from the user, the rotating frame pairs measure it (focal_estimate)
-        camera = assemble_motion(pair_motions, T, f, estimate_focal=guessed)
+        camera = solver.finish(T)
         f = camera.focal_px
         progress("Camera motion", 1.0)
         cancel.check()
