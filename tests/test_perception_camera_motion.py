@@ -84,23 +84,28 @@ def _pairs(K, steps, c_steps=None, seed=2):
     return out
 
 
+def _solve(pairs, f0, estimate_focal):
+    from core.perception.camera_motion import PairSolver
+
+    solver = PairSolver(f0, W, H, 1.0, estimate_focal=estimate_focal)
+    for p in pairs:
+        solver.add(p, None, None)
+    return solver.finish(len(pairs) + 1)
+
+
 @pytest.mark.parametrize("guess_factor", [0.8, 1.5])
 def test_the_focal_length_is_measured_from_a_rotating_camera(guess_factor):
-    from core.perception.camera_motion import assemble_motion, pair_rng
-
     K_true = intrinsics_matrix(F, W, H)
     # a slow pan with some tilt (a fast one under a badly wrong guess shows parallax-like residuals
     # and is solved with the essential matrix, which does not measure f)
     steps = [rot_y(np.deg2rad(0.5)) @ rot_x(np.deg2rad(0.2 * np.sin(k / 3))) for k in range(30)]
     pairs = _pairs(K_true, steps)
     f0 = guess_factor * F
-    K0 = intrinsics_matrix(f0, W, H)
-    motions = [solve_pair(p, K0, 1.0, rng=pair_rng(t)) for t, p in enumerate(pairs)]
-    guessed = assemble_motion(motions + [None], 31, f0)
-    measured = assemble_motion(motions + [None], 31, f0, estimate_focal=True)
+    guessed = _solve(pairs, f0, estimate_focal=False)
+    measured = _solve(pairs, f0, estimate_focal=True)
     assert guessed.focal_px == f0 and "focal" not in guessed.extra
     assert measured.extra["focal"]["estimated"] and abs(measured.focal_px / F - 1) < 0.04, measured.focal_px
-    # the rotations are re-expressed for the measured focal length: the pan comes out right
+    # the pairs are solved again with the measured focal length: the pan comes out right
     true = np.stack(steps)
     err_guess = np.median(_rot_err_deg(guessed.dR[:30], true))
     err = np.median(_rot_err_deg(measured.dR[:30], true))
@@ -108,21 +113,29 @@ def test_the_focal_length_is_measured_from_a_rotating_camera(guess_factor):
 
 
 def test_the_focal_guess_stays_without_rotation_to_measure_it():
-    from core.perception.camera_motion import assemble_motion, pair_rng
-
     K = intrinsics_matrix(F, W, H)
     f0 = 1.5 * F
-    K0 = intrinsics_matrix(f0, W, H)
     # a camera that only moves sideways: every pair shows parallax, none is a pure rotation
     dolly = _pairs(K, [np.eye(3)] * 20, [np.array([0.1, 0.0, 0.02])] * 20)
-    m = assemble_motion([solve_pair(p, K0, 1.0, rng=pair_rng(t)) for t, p in enumerate(dolly)], 21, f0,
-                        estimate_focal=True)  # fmt: skip
+    m = _solve(dolly, f0, estimate_focal=True)
     assert m.focal_px == f0 and not m.extra["focal"]["estimated"]
     # a few rotating pairs are not enough
-    few = _pairs(K, [rot_y(np.deg2rad(1.5))] * 4)
-    m = assemble_motion([solve_pair(p, K0, 1.0, rng=pair_rng(t)) for t, p in enumerate(few)], 5, f0,
-                        estimate_focal=True)  # fmt: skip
+    m = _solve(_pairs(K, [rot_y(np.deg2rad(1.5))] * 4), f0, estimate_focal=True)
     assert m.focal_px == f0 and "informative" in m.extra["focal"]["reason"]
+
+
+def test_a_camera_that_starts_turning_late_is_measured_when_it_does(monkeypatch):
+    from core.perception import camera_motion
+
+    monkeypatch.setattr(camera_motion, "CALIBRATION_PAIRS", 10)
+    K_true = intrinsics_matrix(F, W, H)
+    pan = [rot_y(np.deg2rad(0.5)) @ rot_x(np.deg2rad(0.2 * np.sin(k / 3))) for k in range(30)]
+    steps = [np.eye(3)] * 10 + pan  # ten frames of dolly first: nothing to measure f from
+    moves = [np.array([0.1, 0.0, 0.02])] * 10 + [np.zeros(3)] * 30
+    m = _solve(_pairs(K_true, steps, moves), 1.5 * F, estimate_focal=True)
+    assert m.extra["focal"]["estimated"] and m.extra["focal"]["from_pairs"] == 20  # the second try
+    assert abs(m.focal_px / F - 1) < 0.04
+    assert np.median(_rot_err_deg(m.dR[10:40], np.stack(pan))) < 0.02
 
 
 def test_a_slightly_translating_camera_keeps_its_rotation_when_the_focal_length_is_known():

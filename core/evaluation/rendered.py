@@ -122,9 +122,10 @@ def predicted_result(
     return result_from_world(**kwargs, source="benchmark")
 
 
-def simulated_row(truth: Result, runner: WatchRunner, seed: int) -> dict[str, float]:
-    """The clip's own motion and camera through the training simulation's noise models, scored at 30 Hz."""
-    from ..training.simulation import Motion, SimConfig, film_motion
+def truth_at_net_rate(truth: Result):
+    """A rendered clip's truth on the network's 30 Hz frames -> (Motion, CameraTrack, Intrinsics) of
+    core.training.simulation (60 fps clips are taken on every second frame)."""
+    from ..training.simulation import Motion
     from ..training.simulation.cameras import CameraTrack, Intrinsics
 
     k = slice(None, None, net_rate_step(float(truth.mocap_framerate)))
@@ -132,7 +133,14 @@ def simulated_row(truth: Result, runner: WatchRunner, seed: int) -> dict[str, fl
     motion = Motion(truth.local_rotations()[k, :22], truth.pelvis_w[k], rest, float(truth.body_scale))
     size = np.asarray(truth.image_size).astype(int)
     intr = Intrinsics(float(truth.focal_px), int(size[0]), int(size[1]))
-    track = CameraTrack("rendered", truth.cam_R[k], truth.cam_t[k])
+    return motion, CameraTrack("rendered", truth.cam_R[k], truth.cam_t[k]), intr
+
+
+def simulated_row(truth: Result, runner: WatchRunner, seed: int) -> dict[str, float]:
+    """The clip's own motion and camera through the training simulation's noise models, scored at 30 Hz."""
+    from ..training.simulation import SimConfig, film_motion
+
+    motion, track, intr = truth_at_net_rate(truth)
     seq = film_motion(motion, track, intr, np.random.default_rng(seed), SimConfig())
     # the simulation's 'valid' is the truth's (>= 4 keypoints in view, pelvis 0.5 m ahead), on the same projection
     return evaluate_sequence(seq, runner, "full", smooth=True, foot_lock=True)

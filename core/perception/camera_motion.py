@@ -12,7 +12,7 @@ with RANSAC on bearing vectors:
 The rotation model is kept while its median residual is at the noise level (``_PARALLAX_PX``) or
 not clearly worse than the essential model's (``_GENERAL_GAIN``); otherwise translation parallax
 is measurable, the essential model is used and only then is ``trans_valid`` set. When the focal
-length is known (the user's, or measured by :class:`PairSolver` from the first pairs), the
+length is known (the user's, or measured by :class:`PairSolver` from the rotating pairs), the
 essential model's rotation is taken from a lower bar (``_ROTATION_PARALLAX_PX``,
 ``_ROTATION_GAIN``): a slightly translating camera otherwise drifts. Confidence is the chosen
 model's inlier count. A clip whose background barely moves in 95 % of the frame pairs
@@ -25,21 +25,16 @@ Conventions (DESIGN.md): ``dR_t = R_t^T R_{t+1}`` with R camera-to-world, so for
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from ..errors import InputFormatError
-from ..geometry import axis_angle_to_matrix, best_rotation
+from ..frames import intrinsics_matrix
+from ..geometry import best_rotation
 from ..progress import CancelToken, ProgressFn, no_progress
-from .focal_estimate import (
-    FOCAL_FACTORS,
-    MIN_FLOW_PX,
-    at_factor,
-    best_focal,
-    focal_sweep,
-)
+from .focal_estimate import FOCAL_FACTORS, MIN_FLOW_PX, best_focal, focal_sweep
 
 TRACK_WIDTH = 480  # px; tracking resolution (speed), results are mapped back to full pixels
 _MAX_CORNERS = 300
@@ -203,10 +198,9 @@ class PairMotion:
     trans_valid: bool
     inliers: int
     flow_px: float  # median background flow at tracking scale (static detection)
-    # rotation-only fits for each candidate focal length (focal_estimate.FOCAL_FACTORS): cost (F,)
-    # and rotation vectors (F, 3), float32, kept where the pair moved enough to measure f
+    # (F,) float32 rotation-only residual for each candidate focal length (focal_estimate.FOCAL_FACTORS),
+    # where the pair was swept: a rotation-only pair that moved enough to measure f
     focal_cost: np.ndarray | None = None
-    focal_rotvec: np.ndarray | None = None
 
 
 def _sampson(E: np.ndarray, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
@@ -247,6 +241,7 @@ def solve_pair(
     box1=None,
     rng: np.random.Generator | None = None,
     focal_known: bool = False,
+    sweep: bool = False,
 ) -> PairMotion | None:
     """Camera motion between two frames from their matches, or None if too few background tracks.
 
@@ -279,11 +274,10 @@ def solve_pair(
                 d = -R.T @ t
                 d = d / np.linalg.norm(d) if parallax else np.zeros(3)  # a direction only from clear parallax
                 return PairMotion(R.T, d, parallax, int(m.sum()), flow)
-    sweep: tuple = (None, None)
-    if flow >= MIN_FLOW_PX and not focal_known:  # a rotation large enough to tell focal lengths apart
-        cost, rotvec = focal_sweep(p0[inl_rot], p1[inl_rot], float(K[0, 0]), K[:2, 2], scale)
-        sweep = (cost.astype(np.float32), rotvec.astype(np.float32))
-    return PairMotion(M.T, np.zeros(3), False, n_rot, flow, *sweep)
+    cost = None
+    if sweep and flow >= MIN_FLOW_PX:  # a rotation large enough to tell focal lengths apart
+        cost = focal_sweep(p0[inl_rot], p1[inl_rot], float(K[0, 0]), K[:2, 2], scale).astype(np.float32)
+    return PairMotion(M.T, np.zeros(3), False, n_rot, flow, cost)
 
 
 def pair_rng(t: int) -> np.random.Generator:
@@ -291,48 +285,17 @@ def pair_rng(t: int) -> np.random.Generator:
     return np.random.default_rng([0, t])
 
 
-def refocus_pairs(
-    motions: list[PairMotion | None], focal_px: float
-) -> tuple[list[PairMotion | None], float, dict]:
-    """Measure the focal length from the pairs' focal sweeps (core.perception.focal_estimate) ->
-    (the pairs re-expressed for it, focal px, info). The rotation-only pairs (the only ones with a
-    sweep: parallax would bias f) take their rotation refitted at the measured focal length. The
-    pairs solved with the essential matrix keep theirs: its translation absorbs most of a wrong
-    focal length, and rescaling their rotations to first order tripled the camera-rotation error
-    of orbiting clips on the rendered benchmark. With a badly wrong guess a fast pan shows
-    parallax-like residuals and is solved with the essential matrix: it then counts for nothing."""
-    idx = [t for t, pm in enumerate(motions) if pm is not None and pm.focal_cost is not None]
-    costs = np.array([motions[t].focal_cost for t in idx]).reshape(-1, len(FOCAL_FACTORS))
-    f_new, info = best_focal(costs, focal_px)
-    if not info["estimated"]:
-        return motions, float(focal_px), info
-    factor = info["factor"]
-    out: list[PairMotion | None] = []
-    for pm in motions:
-        if pm is not None and pm.focal_rotvec is not None:
-            pm = replace(pm, dR=axis_angle_to_matrix(at_factor(pm.focal_rotvec, factor)))
-        out.append(pm)
-    return out, f_new, info
-
-
 def assemble_motion(
     motions: list[PairMotion | None],
     T: int,
     focal_px: float,
     detect_static: bool = True,
-    estimate_focal: bool = False,
 ) -> CameraMotion:
     """The T-frame CameraMotion from the solved pairs (t, t+1) in order (None: not measurable).
 
     A pair that cannot be measured (too few background tracks) copies the nearest measured pair's
     motion with confidence 0: a camera keeps turning over a blurred frame more often than it stops.
-    ``estimate_focal``: ``focal_px`` is a guess; the rotating pairs' focal costs may replace it
-    (core.perception.focal_estimate), the rotation-only pairs refitted at it; the result's focal_px is
-    the one used and ``extra['focal']`` says how it was found.
     """
-    extra: dict = {}
-    if estimate_focal:
-        motions, focal_px, extra["focal"] = refocus_pairs(list(motions), focal_px)
     dR = np.tile(np.eye(3), (T, 1, 1))
     tdir = np.zeros((T, 3))
     tval = np.zeros(T, bool)
@@ -363,34 +326,33 @@ def assemble_motion(
     if is_static:
         out = static_motion(T, focal_px, source="estimate")
         out.confidence = conf
-        out.extra.update(extra, median_flow_px=valid_flows)
+        out.extra["median_flow_px"] = valid_flows
         return out
-    extra["median_flow_px"] = valid_flows
-    return CameraMotion(dR, tdir, tval, conf, False, float(focal_px), "estimate", extra)
+    return CameraMotion(
+        dR, tdir, tval, conf, False, float(focal_px), "estimate", {"median_flow_px": valid_flows}
+    )
 
 
 class PairSolver:
     """Solves the frame pairs (t, t+1) in order as they come and assembles the CameraMotion.
 
     ``focal_known``: the focal length is the user's, so the essential matrix's rotation is taken
-    from the lower bar (``_ROTATION_GAIN``) at once. ``estimate_focal``: it is a guess; the first
-    ``CALIBRATION_PAIRS`` pairs' tracks are kept, and when they are in (or at the end of a shorter
-    video) the focal length is measured from their rotation-only fits (core.perception.focal_estimate).
-    If it is (or the pairs confirm the guess), those pairs are solved again with it, and the later
-    ones too, from the lower bar; if there is too little to tell, the guess stays and
-    :meth:`finish` measures it from all the pairs (refocus_pairs, rotation-only pairs only).
-    Only the first pairs' tracks are ever held, so memory does not grow with the video.
+    from the lower bar (``_ROTATION_GAIN``) at once. ``estimate_focal``: it is a guess to measure
+    (core.perception.focal_estimate): rotation-only pairs are swept over candidate focal lengths and
+    the last ``CALIBRATION_PAIRS`` pairs' tracks are kept; every ``CALIBRATION_PAIRS`` pairs, and at
+    the end, the sweeps so far are summed. Once they measure the focal length (or confirm the
+    guess), the kept pairs are solved again with it and every later pair too, from the lower bar;
+    the pairs before them keep their solution. Only those tracks are ever held, so memory does not
+    grow with the video.
     """
 
     def __init__(
         self, focal_px: float, width: int, height: int, scale: float, focal_known: bool = False,
         estimate_focal: bool = False,
     ) -> None:  # fmt: skip
-        from ..frames import intrinsics_matrix
-
-        self._K_of = lambda f: intrinsics_matrix(f, width, height)
+        self.size = (int(width), int(height))
         self.focal_px, self.scale = float(focal_px), float(scale)
-        self.K = self._K_of(self.focal_px)
+        self.K = intrinsics_matrix(self.focal_px, *self.size)
         self.focal_known = bool(focal_known)
         self._calibrating = bool(estimate_focal) and not self.focal_known
         self.focal_info: dict | None = None
@@ -400,7 +362,8 @@ class PairSolver:
     def add(self, tracks: PairTracks, box0: np.ndarray | None, box1: np.ndarray | None) -> None:
         """Solve the next pair (its frames' person boxes masked out)."""
         t = len(self.motions)
-        self.motions.append(solve_pair(tracks, self.K, self.scale, box0, box1, pair_rng(t), self.focal_known))
+        self.motions.append(solve_pair(tracks, self.K, self.scale, box0, box1, pair_rng(t), self.focal_known,
+                                       sweep=self._calibrating))  # fmt: skip
         if self._calibrating:
             self._kept.append((tracks, box0, box1))
             if len(self._kept) >= CALIBRATION_PAIRS:
@@ -410,18 +373,18 @@ class PairSolver:
         costs = [m.focal_cost for m in self.motions if m is not None and m.focal_cost is not None]
         f_new, self.focal_info = best_focal(np.array(costs).reshape(-1, len(FOCAL_FACTORS)), self.focal_px)
         if self.focal_info.get("confirmed"):  # measured, or the guess held up: solve with it as known
-            self.focal_px, self.K, self.focal_known = f_new, self._K_of(f_new), True
-            self.focal_info["from_pairs"] = len(self._kept)
-            self.motions = [solve_pair(tr, self.K, self.scale, b0, b1, pair_rng(t), True)
-                            for t, (tr, b0, b1) in enumerate(self._kept)]  # fmt: skip
-        self._calibrating, self._kept = False, []
+            self.focal_px, self.focal_known, self._calibrating = f_new, True, False
+            self.K = intrinsics_matrix(f_new, *self.size)
+            t0 = len(self.motions) - len(self._kept)
+            self.focal_info["from_pairs"] = len(self.motions)
+            self.motions[t0:] = [solve_pair(tr, self.K, self.scale, b0, b1, pair_rng(t0 + i), True)
+                                 for i, (tr, b0, b1) in enumerate(self._kept)]  # fmt: skip
+        self._kept = []
 
     def finish(self, T: int, detect_static: bool = True) -> CameraMotion:
-        """The T-frame CameraMotion (focal_px: the one the pairs were solved with)."""
-        if self._calibrating:  # a video shorter than the calibration
+        """The T-frame CameraMotion (focal_px: the one the later pairs were solved with)."""
+        if self._calibrating and self._kept:  # the pairs since the last try
             self._calibrate()
-        if self.focal_info is not None and not self.focal_info.get("confirmed"):
-            return assemble_motion(self.motions, T, self.focal_px, detect_static, estimate_focal=True)
         out = assemble_motion(self.motions, T, self.focal_px, detect_static)
         if self.focal_info is not None:
             out.extra["focal"] = self.focal_info

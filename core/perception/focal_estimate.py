@@ -9,16 +9,15 @@ with the focal length at each of ``FOCAL_FACTORS`` times the guess; the summed r
 video have their minimum at the true focal length. A tripod shot, a camera that only translates,
 or too few informative pairs give no clear minimum, and the guess stays.
 
-core.perception.camera_motion.PairSolver measures it on the first pairs and solves them again
-with it; where those are too few to tell, the rotation-only pairs of the whole video take the
-rotation fitted at the measured focal length (kept per candidate; camera_motion.refocus_pairs).
+core.perception.camera_motion.PairSolver sums the pairs' sweeps as they come and, once they tell,
+solves the pairs it kept and every later one with the measured focal length.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import best_rotation, matrix_to_axis_angle
+from ..geometry import best_rotation
 
 FOCAL_FACTORS = np.geomspace(0.3, 2.5, 41)  # candidate focal lengths, times the guess (5 % apart)
 MIN_FLOW_PX = 1.0  # px at tracking scale: pairs that move less say nothing about f
@@ -31,11 +30,10 @@ _MIN_GAIN = 0.10  # the best candidate must cut the cost at the guess by this fr
 def focal_sweep(
     p0: np.ndarray, p1: np.ndarray, focal_px: float, centre: np.ndarray, scale: float,
     factors: np.ndarray = FOCAL_FACTORS,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+) -> np.ndarray:  # fmt: skip
     """The rotation-only fit of matches p0 -> p1 (N, 2) full pixels for each candidate focal length
-    ``focal_px * factors`` -> (cost (F,) mean clipped squared residual in pixels at tracking
-    ``scale``, dR (F, 3) rotation vectors of the frame-to-frame rotation, camera_motion's dR
-    convention). One refit without the points beyond the clip (the person's limbs, bad tracks)."""
+    ``focal_px * factors`` -> cost (F,): the mean clipped squared residual in pixels at tracking
+    ``scale``, after one refit without the points beyond the clip (the person's limbs, bad tracks)."""
     if len(p0) > _MAX_POINTS:  # spread over the picture: the tracker's corners come in no order
         keep = np.linspace(0, len(p0) - 1, _MAX_POINTS).round().astype(int)
         p0, p1 = p0[keep], p1[keep]
@@ -54,7 +52,7 @@ def focal_sweep(
     M = best_rotation(x0, x1)
     M = best_rotation(x0, x1, (residual2(M) < _CLIP_PX**2).astype(np.float64) + 1e-6)
     cost = np.minimum(residual2(M), _CLIP_PX**2).mean(axis=1)
-    return cost, matrix_to_axis_angle(np.swapaxes(M, 1, 2))
+    return cost
 
 
 def best_focal(costs: np.ndarray, guess_px: float, factors: np.ndarray = FOCAL_FACTORS) -> tuple[float, dict]:
@@ -83,12 +81,3 @@ def best_focal(costs: np.ndarray, guess_px: float, factors: np.ndarray = FOCAL_F
     log_f = float(np.clip(-b / (2 * a), lx[0], lx[2])) if a > 0 else float(lx[1])
     info.update(estimated=True, confirmed=True, factor=float(np.exp(log_f)), reason="")
     return float(guess_px * np.exp(log_f)), info
-
-
-def at_factor(values: np.ndarray, factor: float, factors: np.ndarray = FOCAL_FACTORS) -> np.ndarray:
-    """Per-candidate values (F, ...) interpolated (in log focal length) at ``factor`` -> (...)."""
-    x = np.log(factors)
-    lf = float(np.clip(np.log(factor), x[0], x[-1]))
-    i = int(np.clip(np.searchsorted(x, lf) - 1, 0, len(x) - 2))
-    w = (lf - x[i]) / (x[i + 1] - x[i])
-    return (1 - w) * np.asarray(values[i], np.float64) + w * np.asarray(values[i + 1], np.float64)

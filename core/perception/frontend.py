@@ -187,16 +187,15 @@ def run_frontend(
         workers.append(_Worker("keypoints", detect, cancel))
     else:  # the person's boxes are known before reading: the camera's pairs are solved at once
         kp_all, ok_all = select_person(keypoints_for_frames(user_kp, np.arange(start, stop)))
-        b_all, b_ok = box_from_keypoints(
-            kp_all
-        )  # frames are read in order from start: row i = frame start + i
+        # frames are read in order from start: row i = frame start + i
+        b_all, b_ok = box_from_keypoints(kp_all)
         frame_box.update(
             {start + i: (b_all[i] if ok_all[i] and b_ok[i] else None) for i in range(stop - start)}
         )
     solver: PairSolver | None = None
     if camera_source == "estimate":
         tracker = FeatureTracker(W, H, track_width)
-        # with no focal length from the user, the first rotating frame pairs measure it (focal_estimate)
+        # with no focal length from the user, the rotating frame pairs measure it (focal_estimate)
         solver = PairSolver(f, W, H, tracker.scale, focal_known=not guessed, estimate_focal=guessed)
         # pairs (video frames a, b) wait here until the detector has boxed both frames, then are
         # solved with those boxes masked out: only a few frames of point tracks are ever held

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -24,8 +24,9 @@ from ..keypoint_layout import keypoints_3d
 from ..model.conditions import observations_to_conditions
 from ..result import Result, load_result
 from ..skeleton import forward_kinematics
-from .simulation.cameras import Intrinsics, anchor_of, reanchor_points, reanchor_rotations
+from .simulation.cameras import CameraTrack, Intrinsics, anchor_of, reanchor_points, reanchor_rotations
 from .simulation.config import SimConfig
+from .simulation.motion import Motion
 from .simulation.observations import project_keypoints
 from .simulation.targets import build_targets
 from .simulation.windows import pack_window
@@ -36,8 +37,8 @@ class DetectorClip:
     """One rendered clip at the network's 30 Hz: the front end's conditions and the truth.
 
     conditions {name: (N, ...)} float32; valid (N,) where the front end found the person; box (N, 3)
-    pixels; focal_px the add-on's focal length; local_rot (N, 22, 3, 3), pelvis_w (N, 3), cam_R
-    (N, 3, 3), cam_t (N, 3) the truth in the clip's W; true_focal_px the renderer's lens.
+    pixels; focal_px the add-on's focal length; motion, track, true_intr the truth in the clip's W
+    (core.evaluation.rendered.truth_at_net_rate: the renderer's lens in true_intr).
     """
 
     name: str
@@ -46,13 +47,9 @@ class DetectorClip:
     box: np.ndarray
     focal_px: float
     image_size: np.ndarray
-    local_rot: np.ndarray
-    pelvis_w: np.ndarray
-    cam_R: np.ndarray
-    cam_t: np.ndarray
-    rest_joints: np.ndarray
-    body_scale: float
-    true_focal_px: float
+    motion: Motion
+    track: CameraTrack
+    true_intr: Intrinsics
     meta: dict = field(default_factory=dict)
 
     @property
@@ -65,13 +62,11 @@ def detector_clip(
 ) -> DetectorClip:
     """Cached front-end observations of a rendered clip (core.evaluation.rendered.observe_clip) and
     its truth Result -> a DetectorClip at 30 Hz (the truth taken on the network's frames)."""
-    from ..evaluation.evaluate import net_rate_step
-    from ..evaluation.synthetic import default_rest_joints
+    from ..evaluation.rendered import truth_at_net_rate
 
     conditions, valid, info = observations_to_conditions(obs)
-    k = slice(None, None, net_rate_step(float(truth.mocap_framerate)))
-    local_rot = truth.local_rotations()[k, :22]
-    n = min(len(valid), len(local_rot))
+    motion, track, true_intr = truth_at_net_rate(truth)
+    n = min(len(valid), motion.num_frames)
     if n < 2:
         raise InputFormatError(f"The clip '{name}' has fewer than 2 frames at 30 Hz.")
     return DetectorClip(
@@ -81,13 +76,9 @@ def detector_clip(
         box=np.asarray(info["box"])[:n],
         focal_px=float(info["focal_px"]),
         image_size=np.asarray(info["image_size"], np.float64),
-        local_rot=local_rot[:n],
-        pelvis_w=np.asarray(truth.pelvis_w)[k][:n],
-        cam_R=np.asarray(truth.cam_R)[k][:n],
-        cam_t=np.asarray(truth.cam_t)[k][:n],
-        rest_joints=default_rest_joints(float(truth.body_scale))[:22],
-        body_scale=float(truth.body_scale),
-        true_focal_px=float(truth.focal_px),
+        motion=replace(motion, local_rot=motion.local_rot[:n], pelvis_w=motion.pelvis_w[:n]),
+        track=replace(track, R=track.R[:n], c=track.c[:n]),
+        true_intr=true_intr,
         meta=dict(meta or {}),
     )
 
@@ -126,25 +117,24 @@ def detector_window(
     n = min(int(length), N)
     a = int(rng.integers(0, N - n + 1))
     s = slice(a, a + n)
-    A, c0 = anchor_of(clip.cam_R[a], clip.cam_t[a])
-    cam_R = reanchor_rotations(clip.cam_R[s], A)
-    cam_t = reanchor_points(clip.cam_t[s], A, c0)
-    local_rot = clip.local_rot[s].copy()
+    m, track = clip.motion, clip.track
+    A, c0 = anchor_of(track.R[a], track.c[a])
+    cam_R = reanchor_rotations(track.R[s], A)
+    cam_t = reanchor_points(track.c[s], A, c0)
+    local_rot = m.local_rot[s].copy()
     local_rot[:, 0] = reanchor_rotations(local_rot[:, 0], A)
-    pelvis = reanchor_points(clip.pelvis_w[s], A, c0)
-    global_rot, joints = forward_kinematics(local_rot, clip.rest_joints, pelvis)
-    kp3d = keypoints_3d(global_rot, joints, clip.body_scale)
-    size = clip.image_size.astype(int)
-    true_intr = Intrinsics(clip.true_focal_px, int(size[0]), int(size[1]))
+    pelvis = reanchor_points(m.pelvis_w[s], A, c0)
+    global_rot, joints = forward_kinematics(local_rot, m.rest_joints, pelvis)
+    kp3d = keypoints_3d(global_rot, joints, m.body_scale)
     valid, box = clip.valid[s], clip.box[s]
     targets = build_targets(local_rot, pelvis, joints, cam_R, cam_t, box, valid, clip.focal_px,
-                            clip.image_size, clip.body_scale, cfg.fps, cfg.contact_speed)  # fmt: skip
-    targets["kp2d_px"] = project_keypoints(kp3d, cam_R, cam_t, true_intr)[..., :2]
+                            clip.image_size, m.body_scale, cfg.fps, cfg.contact_speed)  # fmt: skip
+    targets["kp2d_px"] = project_keypoints(kp3d, cam_R, cam_t, clip.true_intr)[..., :2]
     targets["box"] = np.where(valid[:, None], box, 0.0)
     conditions = {k: v[s] for k, v in clip.conditions.items()}
     extra = {"camera_kind": clip.meta.get("camera_kind", ""), "shaken": clip.meta.get("shaken", False)}
     return pack_window(conditions, targets, valid, int(length), clip.focal_px, clip.image_size,
-                       clip.rest_joints, cfg, extra)  # fmt: skip
+                       m.rest_joints, cfg, extra)  # fmt: skip
 
 
 class DetectorPool:
