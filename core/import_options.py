@@ -36,7 +36,8 @@ class ImportOptions:
 
     ``mesh``: ``NONE`` (armature only), ``DEFAULT`` (the bundled CC0 body), ``SMPLX`` (the user's
     SMPL-X model file ``smplx_model_path``). ``collection_name`` None: a new collection named after
-    the video.
+    the video. ``foot_lock``: the pelvis moved so that feet the model calls static do not slide;
+    ``pin_feet`` (with it): the legs also bent by IK so planted feet stay still (core.model.foot_lock).
 
     ``keypoints_file``: 2D keypoints from another detector (core.perception.keypoint_files) used
     instead of BlazePose. ``model_path``: a WATCH ONNX model other than the bundled one.
@@ -54,6 +55,7 @@ class ImportOptions:
     mesh: str = "NONE"
     smplx_model_path: str | None = None
     foot_lock: bool = True
+    pin_feet: bool = False
     collection_name: str | None = None
     keypoints_file: str | None = None
     model_path: str | None = None

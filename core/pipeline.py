@@ -117,6 +117,7 @@ def run_pipeline(
         obs,
         runner,
         foot_lock=options.foot_lock,
+        pin_feet=options.pin_feet,
         progress=scaled(progress, _PERCEPTION_SHARE, 1.0),
         cancel=cancel,
     )

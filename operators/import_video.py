@@ -80,7 +80,14 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
     camera_object: StringProperty(name="Camera", description="The scene camera whose animation to use")
     gyro_csv: StringProperty(name="Gyro CSV", subtype="FILE_PATH")
     foot_lock: BoolProperty(
-        name="Foot Locking", default=True, description="Pin feet that the model says are static"
+        name="Foot Locking",
+        default=True,
+        description="Move the body so that feet the model says are static do not slide",
+    )
+    pin_feet: BoolProperty(
+        name="Pin Feet (Leg IK)",
+        default=False,
+        description="Also bend the legs so planted feet stay still: less sliding, a less exact leg pose",
     )
 
     _job = None
@@ -106,11 +113,15 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
             lay.prop(self, "gyro_csv")
         lay.prop(self, "mesh")
         lay.prop(self, "foot_lock")
+        row = lay.row()
+        row.enabled = self.foot_lock
+        row.prop(self, "pin_feet")
         lay.prop_search(self, "collection", bpy.data, "collections")
 
     def invoke(self, context, event):
         self.mesh = preferences.default_mesh()
         self.foot_lock = preferences.default_foot_lock()
+        self.pin_feet = preferences.default_pin_feet()
         self.camera_motion = preferences.default_camera_motion()
         if context.scene.camera is not None:
             self.camera_object = context.scene.camera.name
@@ -129,6 +140,7 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
             mesh=self.mesh,
             smplx_model_path=preferences.smplx_model_path() or None,
             foot_lock=self.foot_lock,
+            pin_feet=self.foot_lock and self.pin_feet,
             collection_name=self.collection or None,
             threads=preferences.threads(),
         )

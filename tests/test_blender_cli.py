@@ -207,3 +207,18 @@ def test_a_new_blend_holds_the_import_only_unless_into_current(watch_command, ta
     assert watch_command(argv) == 0
     _open(tmp_path / "b.blend")
     assert cube in bpy.data.objects and "take SMPL-X" in bpy.data.objects
+
+
+def test_foot_options_reach_the_pipeline(watch_command, tmp_path, monkeypatch):
+    seen = []
+
+    def fake(video_path, options, progress_fn, cancel):
+        seen.append((options.foot_lock, options.pin_feet))
+        return _fake_pipeline(video_path, options, progress_fn, cancel)
+
+    monkeypatch.setattr(job_runner, "run_pipeline", fake)
+    video = write_video(tmp_path / "walk.mp4", 8)
+    assert watch_command(["import", video, "--out", str(tmp_path / "a.blend")]) == 0
+    assert watch_command(["import", video, "--pin-feet", "--out", str(tmp_path / "b.blend")]) == 0
+    assert watch_command(["import", video, "--no-foot-lock", "--out", str(tmp_path / "c.blend")]) == 0
+    assert seen == [(True, False), (True, True), (False, False)]

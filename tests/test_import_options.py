@@ -10,7 +10,7 @@ from core.import_options import ImportOptions
 def test_defaults_are_valid_and_estimate_everything():
     o = ImportOptions().validate()
     assert (o.frame_start, o.frame_end, o.focal_px, o.fov_deg) == (0, None, None, None)
-    assert o.camera_motion == "ESTIMATE" and o.mesh == "NONE" and o.foot_lock
+    assert o.camera_motion == "ESTIMATE" and o.mesh == "NONE" and o.foot_lock and not o.pin_feet
 
 
 @pytest.mark.parametrize(

@@ -116,3 +116,25 @@ def test_harness_films_with_the_training_simulation_too() -> None:
         full = evaluate_sequence(seq, OracleRunner(oracle_outputs(seq)), "full")  # type: ignore[arg-type]
         # the simulated gyro is noisy, so even perfect outputs drift a little in heading
         assert full["WA-MPJPE100"] < 20.0 and full["PA-MPJPE"] < 1.0 and full["CamRot"] < 3.0, protocol
+
+
+def test_temporal_metrics_skip_gaps_in_valid() -> None:
+    """A person out of the picture for a while reappears elsewhere: the frames on either side of the
+    gap are not consecutive, so Jitter, Accel and Foot sliding must not see a jump there."""
+    T = 60
+    gt = np.zeros((T, 22, 3))
+    gt[:, :, 1] = np.linspace(0, 1, 22)  # a static skeleton
+    pred = gt.copy()
+    pred[30:] += np.array([0.5, 0.0, 0.0])  # after the gap the prediction is 0.5 m off, still static
+    pred_c = gt.copy()
+    pred_c[30:, 5] += np.array([0.5, 0.0, 0.0])  # and one joint jumps relative to the hips
+    valid = np.ones(T, bool)
+    valid[25:30] = False
+    m = M.sequence_metrics(pred, gt, pred_c, gt, valid=valid)
+    assert m["Jitter"] == pytest.approx(0.0, abs=1e-9)
+    assert m["FootSliding"] == pytest.approx(0.0, abs=1e-9)
+    assert m["Accel"] == pytest.approx(0.0, abs=1e-9)
+    # the same offset inside a run of valid frames is a jump and is counted
+    m2 = M.sequence_metrics(pred, gt, pred_c, gt, valid=np.ones(T, bool))
+    assert m2["Jitter"] > 50 and m2["FootSliding"] > 5 and m2["Accel"] > 0.5
+    assert M.consecutive_valid(valid, 4).sum() == (25 - 3) + (30 - 3)

@@ -86,6 +86,13 @@ def test_predict_feeds_result_from_world() -> None:
     assert np.abs(res.pelvis_w - seq["pelvis_w"]).max() < 0.05  # foot lock moves the pelvis a little
     kw2 = predict(_observations(seq), runner, smooth=False)  # type: ignore[arg-type]
     assert np.abs(kw2["pelvis_w"] - seq["pelvis_w"]).max() < 1e-4
+    # pinning changes only the legs (hips, knees, ankles), never the pelvis lock's trajectory
+    kw3 = predict(_observations(seq), runner, foot_lock=True, pin_feet=True)  # type: ignore[arg-type]
+    assert np.allclose(kw3["pelvis_w"], kw["pelvis_w"])
+    legs = [1, 2, 4, 5, 7, 8]
+    others = [j for j in range(22) if j not in legs]
+    assert np.allclose(kw3["local_rot"][:, others], kw["local_rot"][:, others])
+    assert not np.allclose(kw3["local_rot"][:, legs], kw["local_rot"][:, legs])
 
 
 def test_ablations_and_bad_observations() -> None:

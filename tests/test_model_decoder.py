@@ -8,9 +8,8 @@ from model_helpers import oracle_outputs
 
 from core.evaluation.synthetic import PROTOCOLS, synthetic_sequence
 from core.geometry import rotation_angle
-from core.model.decoder import decode, lock_feet, transl_from_bbox_feature
-from core.model.output_layout import CONTACT_JOINTS, OUTPUT_SIZE, split_outputs
-from core.skeleton import forward_kinematics
+from core.model.decoder import decode, transl_from_bbox_feature
+from core.model.output_layout import OUTPUT_SIZE, split_outputs
 
 
 def _deg(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -69,21 +68,6 @@ def test_translation_from_box_feature_matches_pixels() -> None:
     assert np.allclose(transl_from_bbox_feature(wc, bbox_feature(box, f, size)), ref, atol=1e-9)
 
 
-def test_foot_lock_stops_static_feet_and_keeps_moving_ones() -> None:
-    seq = synthetic_sequence(120, np.random.default_rng(1), "static")
-    dec = decode(oracle_outputs(seq), seq["cam_angvel"], seq["bbox"], seq["valid"])
-    rng = np.random.default_rng(2)
-    drift = np.cumsum(rng.normal(0, 0.01, (120, 3)), 0)  # a sliding, noisy trajectory
-    contact = np.zeros((120, 6))
-    contact[:, 1] = 1.0  # left foot planted all the time
-    locked = lock_feet(dec.local_rot, dec.pelvis_w + drift, contact, seq["rest_joints"])
-    _, j = forward_kinematics(dec.local_rot, seq["rest_joints"], locked)
-    assert np.abs(np.diff(j[:, CONTACT_JOINTS[1]], axis=0)).max() < 1e-9
-    no = lock_feet(dec.local_rot, dec.pelvis_w + drift, np.zeros((120, 6)), seq["rest_joints"])
-    assert np.allclose(no, dec.pelvis_w + drift)
-    assert np.allclose(locked[0], (dec.pelvis_w + drift)[0])
-
-
 def test_decoder_rejects_bad_shapes_and_handles_one_frame() -> None:
     with pytest.raises(ValueError, match="outputs"):
         decode(np.zeros((5, 10)), np.zeros((5, 6)), np.zeros((5, 3)))
@@ -116,7 +100,7 @@ def test_frames_without_a_person_hold_translation_and_anchor_the_trajectory() ->
 
 
 def test_smoothing_removes_frame_noise_and_keeps_slow_motion() -> None:
-    from core.model.decoder import smooth_outputs
+    from core.model.smoothing import smooth_outputs
 
     t = np.arange(300)[:, None]
     slow = np.sin(2 * np.pi * t / 90.0) * np.ones((1, 4))  # a 3 s movement
@@ -126,12 +110,13 @@ def test_smoothing_removes_frame_noise_and_keeps_slow_motion() -> None:
     assert np.abs(out - slow)[10:-10].std() < 0.4 * noise.std()
     # the running median flattens the crest of a slow movement by a few percent, no more
     assert np.abs(smooth_outputs(slow) - slow)[5:-5].max() < 0.04
-    assert np.abs(smooth_outputs(slow, median=0) - slow)[5:-5].max() < 0.01
+    # the Gaussian alone damps a 3 s movement by 1 - exp(-(2 pi sigma / 90)^2 / 2): 1.5 % at sigma 2.5
+    assert np.abs(smooth_outputs(slow, median=0) - slow)[5:-5].max() < 0.02
     assert np.array_equal(smooth_outputs(slow[:2]), slow[:2])
 
 
 def test_the_running_median_removes_a_short_flip_and_keeps_a_step() -> None:
-    from core.model.decoder import MEDIAN_FRAMES, smooth_outputs
+    from core.model.smoothing import MEDIAN_FRAMES, smooth_outputs
 
     x = np.zeros((120, 2))
     x[60:] = 1.0  # a real change (a turn) stays a change

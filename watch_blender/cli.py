@@ -79,7 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--camera", choices=sorted(CAMERA_CHOICES), default="estimate", help="camera motion source"
     )
     imp.add_argument("--gyro", metavar="CSV", help="gyro CSV for --camera gyro")
-    imp.add_argument("--no-foot-lock", action="store_true", help="do not pin static feet")
+    imp.add_argument("--no-foot-lock", action="store_true", help="do not lock static feet")
+    imp.add_argument(
+        "--pin-feet", action="store_true", help="also bend the legs so planted feet stay still (leg IK)"
+    )
     imp.add_argument("--result", metavar="NPZ", help="use this Result instead of analysing the video")
     imp.add_argument("--save-result", metavar="NPZ", help="also write the Result here")
     imp.add_argument("--output", choices=("blend", "npz"), default="blend", help="batch output kind")
@@ -111,6 +114,7 @@ def _options(a) -> dict:
         "camera_motion": CAMERA_CHOICES[a.camera],
         "gyro_csv": a.gyro,
         "foot_lock": not a.no_foot_lock,
+        "pin_feet": a.pin_feet,
         "mesh": MESH_CHOICES[a.mesh],
         "smplx_model_path": a.smplx_model,
         "collection_name": a.collection,

@@ -86,7 +86,14 @@ class WATCH_AddonPreferences(bpy.types.AddonPreferences):
         name="Default Camera Source", items=DEFAULT_CAMERA_ITEMS, default="ESTIMATE"
     )
     default_foot_lock: bpy.props.BoolProperty(
-        name="Foot Locking", description="Pin feet that the model says are static", default=True
+        name="Foot Locking",
+        description="Move the body so that feet the model says are static do not slide",
+        default=True,
+    )
+    default_pin_feet: bpy.props.BoolProperty(
+        name="Pin Feet (Leg IK)",
+        description="Also bend the legs so planted feet stay still: less sliding, a less exact leg pose",
+        default=False,
     )
     threads: bpy.props.IntProperty(
         name="CPU Threads",
@@ -105,6 +112,7 @@ class WATCH_AddonPreferences(bpy.types.AddonPreferences):
         col.prop(self, "default_mesh")
         col.prop(self, "default_camera_motion")
         col.prop(self, "default_foot_lock")
+        col.prop(self, "default_pin_feet")
         col.prop(self, "threads")
         box = self.layout.box()
         for ok, text in first_run_checks():
@@ -134,6 +142,11 @@ def default_camera_motion() -> str:
 def default_foot_lock() -> bool:
     prefs = get()
     return bool(prefs.default_foot_lock) if prefs else True
+
+
+def default_pin_feet() -> bool:
+    prefs = get()
+    return bool(prefs.default_pin_feet) if prefs else False
 
 
 def threads() -> int:

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import InputFormatError
 from ..geometry import resample_linear, resample_rotations
-from ..model.decoder import Decoded, lock_feet
+from ..model.decoder import Decoded
 from ..model.onnx_runner import WatchRunner
 from ..model.output_layout import CONDITION_NAMES
 from ..model.predict import run_model
@@ -88,11 +88,7 @@ def evaluate_sequence(
 ) -> dict[str, float]:
     """Metrics of one filmed sequence (film()'s dict) for one ablation row."""
     cond = {n: seq[n] for n in CONDITION_NAMES}
-    dec = run_model(cond, seq["valid"], runner, ablation, smooth=smooth)
-    if foot_lock:  # as core.model.predict does: on the skeleton scaled by the predicted body scale
-        dec.pelvis_w = lock_feet(
-            dec.local_rot, dec.pelvis_w, dec.contact, default_rest_joints(dec.body_scale)
-        )
+    dec = run_model(cond, seq["valid"], runner, ablation, foot_lock, default_rest_joints(), smooth=smooth)
     jw, jc = predicted_joints(dec)
     cams = (dec.R_cam, dec.cam_t, seq["cam_R"], seq["cam_t"])
     return sequence_metrics(jw, seq["joints_w"], jc, seq["joints_c"], cams, seq["valid"])

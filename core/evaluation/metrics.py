@@ -10,6 +10,9 @@ Joints are (T, J, 3) in metres; results are per-frame arrays (their mean is the 
   (third difference x fps^3, in units of 10 m/s^3), Foot sliding (mm per frame of the predicted foot
   displacement where the ground-truth foot moves < 1 cm/frame). GVHMR uses four SMPL foot vertices;
   with no mesh we use the ankle and foot joints (7, 8, 10, 11).
+- frames without a person (``valid`` False) are dropped, as WHAM and GVHMR do; the temporal metrics
+  (Jitter, Accel, Foot sliding) take only differences whose frames are all valid, so a gap where the
+  person left the picture is not counted as one huge jump.
 - camera: rotation error (deg, geodesic) and translation error (m) of the camera trajectory; both
   trajectories start at the origin with identity heading, so no alignment is applied.
 """
@@ -104,10 +107,17 @@ def jitter(joints: np.ndarray, fps: float = 30.0) -> np.ndarray:
     return np.linalg.norm(d3 * fps**3, axis=-1).mean(-1) / 10.0
 
 
-def foot_sliding(pred: np.ndarray, gt: np.ndarray, thr: float = 0.01) -> np.ndarray:
-    """Predicted displacement (mm) of foot joints over steps where the true foot moves < thr m/frame."""
+def foot_sliding(
+    pred: np.ndarray, gt: np.ndarray, thr: float = 0.01, pairs: np.ndarray | None = None
+) -> np.ndarray:
+    """Predicted displacement (mm) of foot joints over steps where the true foot moves < thr m/frame.
+
+    pairs (T-1,) bool: which steps t -> t+1 to count (both frames valid); all when None.
+    """
     f = list(FOOT_JOINTS)
     contact = np.linalg.norm(np.diff(gt[:, f], axis=0), axis=-1) < thr
+    if pairs is not None:
+        contact &= np.asarray(pairs, bool)[:, None]
     disp = np.linalg.norm(np.diff(pred[:, f], axis=0), axis=-1)
     return disp[contact] * 1000.0
 
@@ -118,6 +128,14 @@ def camera_errors(
     """Camera rotation error (deg) and translation error (m) per frame, (T,) each."""
     rot = np.degrees(rotation_angle(np.swapaxes(gt_R, -1, -2) @ pred_R))
     return rot, np.linalg.norm(np.asarray(pred_t) - np.asarray(gt_t), axis=-1)
+
+
+def consecutive_valid(valid: np.ndarray, n: int) -> np.ndarray:
+    """(T,) bool -> (T - n + 1,) bool: True where frames t .. t+n-1 are all valid."""
+    v = np.asarray(valid, dtype=bool)
+    if len(v) < n:
+        return np.zeros(0, bool)
+    return np.lib.stride_tricks.sliding_window_view(v, n).all(-1)
 
 
 def _mean(x: np.ndarray) -> float:
@@ -136,23 +154,28 @@ def sequence_metrics(
     """All metrics of one sequence as means.
 
     pred_w, gt_w (T, J, 3) world joints; pred_c, gt_c (T, J, 3) camera-space joints;
-    cams = (pred_R, pred_t, gt_R, gt_t). Frames with ``valid`` False are dropped first (as WHAM
-    and GVHMR do).
+    cams = (pred_R, pred_t, gt_R, gt_t). Frames with ``valid`` False are dropped (as WHAM and GVHMR
+    do); Jitter, Accel and Foot sliding count only differences over consecutive valid frames.
     """
     keep = np.ones(len(gt_w), bool) if valid is None else np.asarray(valid, bool)
-    pw, gw = np.asarray(pred_w)[keep], np.asarray(gt_w)[keep]
+    pw_all, gw_all = np.asarray(pred_w), np.asarray(gt_w)
+    pw, gw = pw_all[keep], gw_all[keep]
     out: dict[str, float] = {}
     wa, w2 = w_mpjpe(pw, gw)
     out["WA-MPJPE100"] = _mean(wa)
     out["W-MPJPE100"] = _mean(w2)
     out["RTE"] = _mean(rte(pw[:, 0], gw[:, 0]))
-    out["Jitter"] = _mean(jitter(pw, fps)) if len(pw) > 3 else float("nan")
-    out["FootSliding"] = _mean(foot_sliding(pw, gw))
+    out["Jitter"] = (
+        _mean(jitter(pw_all, fps)[consecutive_valid(keep, 4)]) if len(pw_all) > 3 else float("nan")
+    )
+    pairs = consecutive_valid(keep, 2)
+    out["FootSliding"] = _mean(foot_sliding(pw_all, gw_all, pairs=pairs))
     if pred_c is not None and gt_c is not None:
-        pc, gc = np.asarray(pred_c)[keep], np.asarray(gt_c)[keep]
-        out["PA-MPJPE"] = _mean(pa_mpjpe(pc, gc))
-        out["MPJPE"] = _mean(mpjpe(pc, gc))
-        out["Accel"] = _mean(accel_error(pc, gc, fps)) if len(pc) > 2 else float("nan")
+        pc_all, gc_all = np.asarray(pred_c), np.asarray(gt_c)
+        out["PA-MPJPE"] = _mean(pa_mpjpe(pc_all[keep], gc_all[keep]))
+        out["MPJPE"] = _mean(mpjpe(pc_all[keep], gc_all[keep]))
+        acc = accel_error(pc_all, gc_all, fps) if len(pc_all) > 2 else np.zeros(0)
+        out["Accel"] = _mean(acc[consecutive_valid(keep, 3)]) if acc.size else float("nan")
     if cams is not None:
         rot, tr = camera_errors(*(np.asarray(c)[keep] for c in cams))
         out["CamRot"] = _mean(rot)

@@ -9,6 +9,7 @@ observations are cached beside the clip (``observations/<clip>.npz``), so furthe
 cost only the network. Rows, on the same clips in the same run:
 
 - WATCH full: the add-on's defaults (temporal smoothing and foot lock); ``no post-process``: neither;
+  ``feet pinned``: the defaults plus the add-on's "pin feet" option (core.model.foot_lock's leg IK);
 - w/o camera translation cue, hard decoding, static-camera assumption: core.model.predict's ablations
   (with the default post-processes);
 - ground-truth 2D keypoints: the truth's projected keypoints (conf 1 in the picture) and their boxes
@@ -44,14 +45,15 @@ from .synthetic import default_rest_joints
 
 MOVING = ("panning", "following", "orbiting", "handheld")
 ALL_MOVING = "moving (all four)"
-# row -> (ablation, temporal smoothing, foot lock, keypoints: 'detector' or 'truth')
-ROWS: dict[str, tuple[str, bool, bool, str]] = {
-    "WATCH full": ("full", True, True, "detector"),
-    "WATCH full, no post-process": ("full", False, False, "detector"),
-    "w/o camera translation cue": ("no_cam_vel", True, True, "detector"),
-    "hard decoding": ("hard", True, True, "detector"),
-    "static-camera assumption": ("static_camera", True, True, "detector"),
-    "ground-truth 2D keypoints": ("full", True, True, "truth"),
+# row -> (ablation, temporal smoothing, foot lock, feet pinned by IK, keypoints: 'detector' or 'truth')
+ROWS: dict[str, tuple[str, bool, bool, bool, str]] = {
+    "WATCH full": ("full", True, True, False, "detector"),
+    "WATCH full, no post-process": ("full", False, False, False, "detector"),
+    "WATCH full, feet pinned": ("full", True, True, True, "detector"),
+    "w/o camera translation cue": ("no_cam_vel", True, True, False, "detector"),
+    "hard decoding": ("hard", True, True, False, "detector"),
+    "static-camera assumption": ("static_camera", True, True, False, "detector"),
+    "ground-truth 2D keypoints": ("full", True, True, False, "truth"),
 }
 SIM_ROW = "simulated observations"
 
@@ -115,10 +117,10 @@ def with_truth_keypoints(obs: dict[str, np.ndarray], truth: Result) -> dict[str,
 
 
 def predicted_result(
-    obs: dict[str, np.ndarray], runner: WatchRunner, row: tuple[str, bool, bool, str]
+    obs: dict[str, np.ndarray], runner: WatchRunner, row: tuple[str, bool, bool, bool, str]
 ) -> Result:
-    ablation, smooth, lock, _ = row
-    kwargs = predict(obs, runner, foot_lock=lock, ablation=ablation, smooth=smooth)
+    ablation, smooth, lock, pin, _ = row
+    kwargs = predict(obs, runner, foot_lock=lock, ablation=ablation, smooth=smooth, pin_feet=pin)
     return result_from_world(**kwargs, source="benchmark")
 
 
@@ -262,7 +264,7 @@ def evaluate_benchmark(
                                    "fps": round(frames / max(seconds, 1e-9), 1)})  # fmt: skip
         rows: dict[str, dict[str, float]] = {}
         for name, row in ROWS.items():
-            o = with_truth_keypoints(obs, truth) if row[3] == "truth" else obs
+            o = with_truth_keypoints(obs, truth) if row[4] == "truth" else obs
             rows[name] = score_results(predicted_result(o, runner, row), truth)
         rows[SIM_ROW] = simulated_row(truth, runner, seed=i)
         real, sim = clip_residuals(clip, obs, truth, i)

@@ -17,13 +17,8 @@ import numpy as np
 from ..cliff import weak_cam_to_translation
 from ..geometry import sixd_to_matrix
 from ..heading import camera_orientation, integrate_velocity
-from ..skeleton import forward_kinematics
-from .output_layout import CONTACT_JOINTS, OUTPUT_SIZE, split_outputs
-
-CONTACT_THRESHOLD = 0.5
-SMOOTH_SIGMA = 1.5  # frames at 30 Hz (50 ms)
-MEDIAN_FRAMES = 15  # frames at 30 Hz (0.5 s): a running median first removes short flips
-_MEDIAN_CHUNK = 1024  # frames per np.median call (its copy is chunk x channels x window floats)
+from .foot_lock import lock_feet
+from .output_layout import OUTPUT_SIZE, split_outputs
 
 
 @dataclass
@@ -76,6 +71,7 @@ def decode(
     hard: bool = False,
     foot_lock: bool = False,
     rest_joints: np.ndarray | None = None,
+    pin_feet: bool = False,
 ) -> Decoded:
     """Raw outputs (T, OUTPUT_SIZE) + conditions -> :class:`Decoded`.
 
@@ -86,8 +82,8 @@ def decode(
     v_h; otherwise eq. 7 integrates v_h from the first valid frame a, where the pelvis is put
     through the camera (``p_a = cam_t_a + R_cam_a transl_c_a``; a = 0 gives the paper's
     ``p0 = R_cam_0 transl_c_0``). Frames without a person hold the nearest valid transl_c.
-    ``foot_lock`` removes the pelvis motion that makes a joint with P(static) > 0.5 slide;
-    it needs ``rest_joints`` (22, 3) in S.
+    ``foot_lock`` runs core.model.foot_lock (the pelvis lock; with ``pin_feet`` the leg IK too) on
+    the skeleton ``rest_joints`` (22, 3) in S at unit scale, scaled by the predicted body scale.
     """
     outputs = np.asarray(outputs, dtype=np.float64)
     if outputs.ndim != 2 or outputs.shape[1] != OUTPUT_SIZE:
@@ -118,49 +114,11 @@ def decode(
     if foot_lock:
         if rest_joints is None:
             raise ValueError("foot_lock needs rest_joints (22, 3)")
-        dec.pelvis_w = lock_feet(dec.local_rot, dec.pelvis_w, contact, rest_joints)
+        local, dec.pelvis_w = lock_feet(
+            dec.local_rot, dec.pelvis_w, contact, np.asarray(rest_joints)[:22] * scale, pin=pin_feet
+        )
+        dec.body_pose = local[:, 1:]
     return dec
-
-
-def _hold_edges(x: np.ndarray, r: int) -> np.ndarray:
-    """x (T, C) with its first and last rows repeated r times before and after: (T + 2r, C)."""
-    return np.concatenate([np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)], axis=0)
-
-
-def smooth_outputs(
-    outputs: np.ndarray, sigma: float = SMOOTH_SIGMA, median: int = MEDIAN_FRAMES
-) -> np.ndarray:
-    """A running median of ``median`` frames, then Gaussian smoothing of raw outputs (T, C) along
-    time, edges held; both in 30 Hz frames.
-
-    A post-process for what a small network leaves on its outputs: with a real detector's keypoints
-    (a left/right swap for a few frames, a jump) the heading and pose flip for a few frames and back,
-    which the median removes outright (a Gaussian would smear it into the neighbours); the Gaussian
-    then takes the per-frame noise (Jitter). Applied to the raw output space, so 6D rotations are
-    re-orthonormalised by the decoder's Gram-Schmidt.
-    """
-    x = np.asarray(outputs, dtype=np.float64)
-    if len(x) < 3:
-        return x
-    if median > 1:
-        r = int(median) // 2
-        win = np.lib.stride_tricks.sliding_window_view(
-            _hold_edges(x, r), 2 * r + 1, axis=0
-        )  # (T, C, 2r+1), a view
-        out = np.empty_like(x)
-        for a in range(0, len(x), _MEDIAN_CHUNK):  # np.median copies its input: bound the copy
-            out[a : a + _MEDIAN_CHUNK] = np.median(win[a : a + _MEDIAN_CHUNK], axis=-1)
-        x = out
-    if sigma <= 0:
-        return x
-    r = int(np.ceil(3.0 * sigma))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    k /= k.sum()
-    pad = _hold_edges(x, r)
-    out = np.zeros_like(x)
-    for i, w in enumerate(k):
-        out += w * pad[i : i + len(x)]
-    return out
 
 
 def first_valid(valid: np.ndarray | None, T: int) -> int:
@@ -186,33 +144,3 @@ def hold_nearest_valid(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
     left = idx[np.clip(pos - 1, 0, len(idx) - 1)]
     right = idx[np.clip(pos, 0, len(idx) - 1)]
     return x[np.where(np.abs(t - left) <= np.abs(right - t), left, right)]
-
-
-def lock_feet(
-    local_rot: np.ndarray,
-    pelvis_w: np.ndarray,
-    contact: np.ndarray,
-    rest_joints: np.ndarray,
-    threshold: float = CONTACT_THRESHOLD,
-) -> np.ndarray:
-    """Pelvis trajectory (T, 3) corrected so that joints with P(static) > threshold stand still.
-
-    local_rot (T, 22, 3, 3) with joint 0 = R_hw, contact (T, 6). For each step t -> t+1 the
-    displacement of the contact joints, averaged with weights that rise from 0 at ``threshold``
-    to 1 at P = 1 (at both ends of the step), is taken out of the pelvis step; the corrected steps
-    are integrated from the original frame-0 pelvis. Soft weights rather than an on/off switch:
-    a switch makes the pelvis velocity jump whenever a contact starts or ends (jitter).
-    """
-    pelvis_w = np.asarray(pelvis_w, dtype=np.float64)
-    if len(pelvis_w) < 2:
-        return pelvis_w.copy()
-    _, joints = forward_kinematics(local_rot, np.asarray(rest_joints)[:22], pelvis_w)
-    feet = joints[:, list(CONTACT_JOINTS)]  # (T, 6, 3)
-    p = np.minimum(contact[:-1], contact[1:])  # (T-1, 6)
-    w = np.clip((p - threshold) / (1.0 - threshold), 0.0, 1.0)
-    disp = feet[1:] - feet[:-1]
-    total = w.sum(-1, keepdims=True)
-    mean_disp = (disp * w[..., None]).sum(1) / np.maximum(total, 1e-9)
-    corr = mean_disp * w.max(-1, keepdims=True)
-    steps = pelvis_w[1:] - pelvis_w[:-1] - corr
-    return np.concatenate([pelvis_w[:1], pelvis_w[:1] + np.cumsum(steps, axis=0)], axis=0)

@@ -12,8 +12,9 @@ import numpy as np
 
 from ..progress import CancelToken, ProgressFn, no_progress, scaled
 from .conditions import decoded_to_native, get_field, observations_to_conditions
-from .decoder import Decoded, decode, smooth_outputs
+from .decoder import Decoded, decode
 from .onnx_runner import WatchRunner
+from .smoothing import smooth_outputs
 
 ABLATIONS = ("full", "no_cam_vel", "hard", "static_camera")
 
@@ -42,10 +43,12 @@ def run_model(
     progress: ProgressFn = no_progress,
     cancel: CancelToken | None = None,
     smooth: bool = False,
+    pin_feet: bool = False,
 ) -> Decoded:
     """30 Hz conditions -> decoded 30 Hz motion (network + analytical decoder).
 
-    smooth: Gaussian smoothing of the raw outputs over time (decoder.smooth_outputs) first.
+    smooth: Gaussian smoothing of the raw outputs over time (core.model.smoothing) first;
+    foot_lock (with rest_joints) and pin_feet: core.model.foot_lock after decoding.
     """
     c = apply_ablation(conditions, ablation)
     raw = runner(c, valid, progress=progress, cancel=cancel)
@@ -59,6 +62,7 @@ def run_model(
         hard=ablation == "hard",
         foot_lock=foot_lock,
         rest_joints=rest_joints,
+        pin_feet=pin_feet,
     )
 
 
@@ -70,24 +74,21 @@ def predict(
     progress: ProgressFn = no_progress,
     cancel: CancelToken | None = None,
     smooth: bool = True,
+    pin_feet: bool = False,
 ) -> dict[str, Any]:
     """Observations (see core.model.conditions) -> keyword arguments of result_from_world (no source).
 
-    smooth and foot_lock are the post-processes (temporal smoothing, feet pinned on contact).
+    smooth and foot_lock are the post-processes (temporal smoothing; the pelvis lock on contacts);
+    pin_feet (with foot_lock) also bends the legs so that planted feet stay still.
     """
     from ..default_body import default_rest_joints
 
     progress("model", 0.0)
     cond, valid, info = observations_to_conditions(obs)
     rest = default_rest_joints()
-    dec = run_model(
-        cond, valid, runner, ablation, False, None, scaled(progress, 0.0, 0.9), cancel, smooth=smooth
-    )
+    dec = run_model(cond, valid, runner, ablation, foot_lock, rest[:22], scaled(progress, 0.0, 0.9), cancel,
+                    smooth=smooth, pin_feet=pin_feet)  # fmt: skip
     rest_scaled = rest * dec.body_scale
-    if foot_lock:
-        from .decoder import lock_feet
-
-        dec.pelvis_w = lock_feet(dec.local_rot, dec.pelvis_w, dec.contact, rest_scaled[:22])
     T, fps = info["T"], info["fps"]
     nat = decoded_to_native(dec, fps, T, info["frame_times"])
     kp = np.asarray(get_field(obs, "kp2d"), dtype=np.float32)

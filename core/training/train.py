@@ -330,12 +330,15 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(args.config)
     for item in args.set:
         key, _, value = item.partition("=")
-        section, _, name = key.partition(".")
+        *path, name = key.split(".")  # data.detector.fraction: nested tables too
         try:
             parsed = tomllib.loads(f"v = {value}")["v"]
         except tomllib.TOMLDecodeError:
             parsed = value  # a bare string
-        cfg.setdefault(section, {})[name] = parsed
+        table = cfg
+        for part in path:
+            table = table.setdefault(part, {})
+        table[name] = parsed
     summary = train(cfg, fresh=args.fresh, max_steps=args.max_steps)
     print(json.dumps(summary, indent=1))
     return 0
