@@ -89,3 +89,12 @@ def test_worker_processes_give_the_same_batches() -> None:
     for _ in range(3):
         x, y = next(a), next(b)
         assert all(torch.equal(x[k], y[k]) for k in x)
+
+
+def test_overrides_reach_nested_tables_and_parse_toml_values() -> None:
+    cfg = {"data": {"detector": {"dirs": ["a"], "fraction": 0.3}}, "train": {"steps": 10}}
+    T.apply_overrides(cfg, ["data.detector.fraction=0.5", "train.steps=20", "train.out_dir=cache/x",
+                            "model.d_model=32", "data.simulation={p_swap=0.1}"])  # fmt: skip
+    assert cfg["data"]["detector"] == {"dirs": ["a"], "fraction": 0.5}
+    assert cfg["train"] == {"steps": 20, "out_dir": "cache/x"}  # a bare string stays a string
+    assert cfg["model"] == {"d_model": 32} and cfg["data"]["simulation"] == {"p_swap": 0.1}

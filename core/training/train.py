@@ -318,6 +318,23 @@ def train(cfg: dict, fresh: bool = False, max_steps: int | None = None, quiet: b
             "params": count_parameters(model), "checkpoint": str(ckpt), "log": str(log_path)}  # fmt: skip
 
 
+def apply_overrides(cfg: dict, items: list[str]) -> dict:
+    """``SECTION.KEY=VALUE`` overrides (VALUE in TOML, else a bare string) written into cfg, in place;
+    dotted keys reach nested tables (``data.detector.fraction=0.5``)."""
+    for item in items:
+        key, _, value = item.partition("=")
+        *path, name = key.split(".")
+        try:
+            parsed = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            parsed = value  # a bare string
+        table = cfg
+        for part in path:
+            table = table.setdefault(part, {})
+        table[name] = parsed
+    return cfg
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", required=True)
@@ -328,17 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     cfg = load_config(args.config)
-    for item in args.set:
-        key, _, value = item.partition("=")
-        *path, name = key.split(".")  # data.detector.fraction: nested tables too
-        try:
-            parsed = tomllib.loads(f"v = {value}")["v"]
-        except tomllib.TOMLDecodeError:
-            parsed = value  # a bare string
-        table = cfg
-        for part in path:
-            table = table.setdefault(part, {})
-        table[name] = parsed
+    apply_overrides(cfg, args.set)
     summary = train(cfg, fresh=args.fresh, max_steps=args.max_steps)
     print(json.dumps(summary, indent=1))
     return 0
