@@ -30,7 +30,7 @@ import json
 import os
 import sys
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -45,15 +45,26 @@ from .synthetic import default_rest_joints
 
 MOVING = ("panning", "following", "orbiting", "handheld")
 ALL_MOVING = "moving (all four)"
-# row -> (ablation, temporal smoothing, foot lock, feet pinned by IK, keypoints: 'detector' or 'truth')
-ROWS: dict[str, tuple[str, bool, bool, bool, str]] = {
-    "WATCH full": ("full", True, True, False, "detector"),
-    "WATCH full, no post-process": ("full", False, False, False, "detector"),
-    "WATCH full, feet pinned": ("full", True, True, True, "detector"),
-    "w/o camera translation cue": ("no_cam_vel", True, True, False, "detector"),
-    "hard decoding": ("hard", True, True, False, "detector"),
-    "static-camera assumption": ("static_camera", True, True, False, "detector"),
-    "ground-truth 2D keypoints": ("full", True, True, False, "truth"),
+
+
+class Row(NamedTuple):
+    """One row of the table: core.model.predict's ablation, its post-processes, whose keypoints."""
+
+    ablation: str
+    smooth: bool = True
+    foot_lock: bool = True
+    pin_feet: bool = False
+    keypoints: str = "detector"  # or 'truth'
+
+
+ROWS: dict[str, Row] = {
+    "WATCH full": Row("full"),
+    "WATCH full, no post-process": Row("full", smooth=False, foot_lock=False),
+    "WATCH full, feet pinned": Row("full", pin_feet=True),
+    "w/o camera translation cue": Row("no_cam_vel"),
+    "hard decoding": Row("hard"),
+    "static-camera assumption": Row("static_camera"),
+    "ground-truth 2D keypoints": Row("full", keypoints="truth"),
 }
 SIM_ROW = "simulated observations"
 
@@ -116,11 +127,9 @@ def with_truth_keypoints(obs: dict[str, np.ndarray], truth: Result) -> dict[str,
     return out
 
 
-def predicted_result(
-    obs: dict[str, np.ndarray], runner: WatchRunner, row: tuple[str, bool, bool, bool, str]
-) -> Result:
-    ablation, smooth, lock, pin, _ = row
-    kwargs = predict(obs, runner, foot_lock=lock, ablation=ablation, smooth=smooth, pin_feet=pin)
+def predicted_result(obs: dict[str, np.ndarray], runner: WatchRunner, row: Row) -> Result:
+    kwargs = predict(obs, runner, foot_lock=row.foot_lock, ablation=row.ablation, smooth=row.smooth,
+                     pin_feet=row.pin_feet)  # fmt: skip
     return result_from_world(**kwargs, source="benchmark")
 
 
@@ -264,7 +273,7 @@ def evaluate_benchmark(
                                    "fps": round(frames / max(seconds, 1e-9), 1)})  # fmt: skip
         rows: dict[str, dict[str, float]] = {}
         for name, row in ROWS.items():
-            o = with_truth_keypoints(obs, truth) if row[4] == "truth" else obs
+            o = with_truth_keypoints(obs, truth) if row.keypoints == "truth" else obs
             rows[name] = score_results(predicted_result(o, runner, row), truth)
         rows[SIM_ROW] = simulated_row(truth, runner, seed=i)
         real, sim = clip_residuals(clip, obs, truth, i)
