@@ -31,15 +31,18 @@ class OracleRunner:
         return self.outputs
 
 
-def tiny_net(seed: int = 0, d_model: int = 32, layers: int = 2):  # noqa: ANN201
+def tiny_net(seed: int = 0, d_model: int = 32, layers: int = 2, motion_features: bool = False):  # noqa: ANN201
     import torch
 
     from core.training.network import NetConfig, WatchNet
 
     torch.manual_seed(seed)
-    net = WatchNet(NetConfig(d_model=d_model, layers=layers, heads=2, dropout=0.0))
-    with torch.no_grad():  # give the untrained head visible outputs
+    cfg = NetConfig(d_model=d_model, layers=layers, heads=2, dropout=0.0, motion_features=motion_features)
+    net = WatchNet(cfg)
+    with torch.no_grad():  # give the untrained head (and the zero-initialised motion branch) visible outputs
         net.head.weight.normal_(0.0, 0.3)
+        if motion_features:
+            net.embed_motion[2].weight.normal_(0.0, 0.3)
     return net.eval()
 
 

@@ -138,3 +138,29 @@ def test_temporal_metrics_skip_gaps_in_valid() -> None:
     m2 = M.sequence_metrics(pred, gt, pred_c, gt, valid=np.ones(T, bool))
     assert m2["Jitter"] > 50 and m2["FootSliding"] > 5 and m2["Accel"] > 0.5
     assert M.consecutive_valid(valid, 4).sum() == (25 - 3) + (30 - 3)
+
+
+def test_local_rotation_error_sees_a_twist_that_joint_positions_do_not() -> None:
+    """A thigh twisted about its own axis, and the knee turned back so the shin is as it was, leaves
+    every joint where it was: the position metrics score 0; LocalRot reports both turns (over the
+    21 joints)."""
+    from core.default_body import default_rest_joints
+    from core.geometry import axis_angle_to_matrix
+    from core.skeleton import forward_kinematics
+
+    rest = default_rest_joints()[:22]
+    T = 5
+    local = np.broadcast_to(np.eye(3), (T, 22, 3, 3)).copy()
+    thigh = rest[4] - rest[1]  # left hip -> left knee
+    local[:, 1] = axis_angle_to_matrix(np.radians(42.0) * thigh / np.linalg.norm(thigh))
+    local[:, 4] = np.swapaxes(local[:, 1], -1, -2)
+    _, twisted = forward_kinematics(local, rest, np.zeros((T, 3)))
+    _, straight = forward_kinematics(np.broadcast_to(np.eye(3), (T, 22, 3, 3)), rest, np.zeros((T, 3)))
+    assert np.abs(twisted - straight).max() < 1e-9
+    truth = np.broadcast_to(np.eye(3), (T, 21, 3, 3))
+    m = M.sequence_metrics(twisted, straight, twisted, straight, rots=(local[:, 1:], truth))
+    assert m["PA-MPJPE"] < 1e-6 and m["W-MPJPE100"] < 1e-6
+    assert m["LocalRot"] == pytest.approx(2 * 42.0 / 21, rel=1e-6)
+    assert M.sequence_metrics(straight, straight, rots=(truth, truth))["LocalRot"] == pytest.approx(
+        0.0, abs=1e-6
+    )

@@ -143,3 +143,37 @@ def test_bundled_model_is_valid_and_small() -> None:
     r = WatchRunner(m)
     out = r(_conditions(130, 5), np.ones(130, bool))
     assert out.shape == (130, OUTPUT_SIZE) and np.all(np.isfinite(out))
+
+
+def test_motion_features_export_and_match_torch(tmp_path) -> None:  # noqa: ANN001
+    """The motion-feature branch (frame differences computed in the graph) exports with dynamic
+    length and agrees with torch, including across invalid frames and missing keypoints."""
+    from core.training.export import export_onnx
+
+    net = tiny_net(motion_features=True)
+    r = WatchRunner(export_onnx(net, tmp_path / "motion.onnx"), threads=1)
+    for L in (1, 9, 130):
+        c = {n: _conditions(L, L, smooth=True)[n][None] for n in CONDITION_NAMES}
+        c["bbox"][..., 2] = np.abs(c["bbox"][..., 2]) + 0.2
+        c["kp2d"][0, ::3, 4, 2] = 0.0  # a keypoint missing on every third frame
+        valid = np.ones((1, L), np.float32)
+        valid[0, L // 3 : L // 2] = 0
+        with torch.no_grad():
+            ref = net(*(torch.from_numpy(c[n]) for n in CONDITION_NAMES), torch.from_numpy(valid)).numpy()
+        got = r.run_batch(c, valid)
+        assert np.abs(got - ref).max() < 1e-4
+    # the branch reads frame differences: a constant offset of every frame's keypoints leaves them
+    # alone, while moving one frame changes the neighbours' features
+    from core.training.network import motion_features
+
+    kp = torch.from_numpy(_conditions(6, 1)["kp2d"])[None]
+    kp[..., 2] = 1.0
+    box = torch.full((1, 6, 3), 0.5)
+    v = torch.ones(1, 6)
+    shifted = kp.clone()
+    shifted[..., :2] += 0.3
+    assert torch.allclose(motion_features(kp, box, v), motion_features(shifted, box, v), atol=1e-6)
+    moved = kp.clone()
+    moved[:, 3, :, :2] += 0.1
+    changed = (motion_features(moved, box, v) - motion_features(kp, box, v)).abs().sum(-1)[0]
+    assert changed[2] > 0 and changed[3] > 0 and changed[4] > 0 and changed[0] == 0

@@ -153,3 +153,14 @@ def _overfit() -> None:
         torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)  # as train.py does
         opt.step()
     assert float(loss.detach()) < 0.1 * first
+
+
+def test_the_body_pose_factor_weights_only_its_own_term() -> None:
+    from core.training.losses import LossWeights
+
+    batch = _batch(2)
+    pred = torch.zeros(2, 48, OUTPUT_SIZE)
+    _, t1 = watch_loss(pred, batch, LossWeights())
+    _, t10 = watch_loss(pred, batch, LossWeights(simple_body_pose=10.0))
+    assert t10["simple/body_pose"] == pytest.approx(t1["simple/body_pose"])  # logged unweighted
+    assert t10["simple"] == pytest.approx(t1["simple"] + 9.0 * t1["simple/body_pose"], rel=1e-5)

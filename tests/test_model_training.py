@@ -28,7 +28,7 @@ def test_both_configs_parse_into_the_network_and_loss_settings() -> None:
     from core.training.losses import LossWeights
     from core.training.network import NetConfig
 
-    for name in ("cpu_small.toml", "gpu_large.toml", "cpu_detector_noise.toml"):
+    for name in ("cpu_small.toml", "gpu_large.toml", "cpu_detector_noise.toml", "cpu_motion_features.toml"):
         cfg = T.load_config(CONFIG.parent / name)
         T._dataclass_from(NetConfig, cfg["model"])
         w = T._dataclass_from(LossWeights, cfg["loss"])
@@ -98,3 +98,33 @@ def test_overrides_reach_nested_tables_and_parse_toml_values() -> None:
     assert cfg["data"]["detector"] == {"dirs": ["a"], "fraction": 0.5}
     assert cfg["train"] == {"steps": 20, "out_dir": "cache/x"}  # a bare string stays a string
     assert cfg["model"] == {"d_model": 32} and cfg["data"]["simulation"] == {"p_swap": 0.1}
+
+
+def test_init_from_adds_the_motion_branch_as_a_no_op(tmp_path: Path) -> None:
+    """train.init_from loads a checkpoint without the motion branch into a model with it: the
+    outputs are unchanged until training moves the branch, the step carries on, and a checkpoint
+    of another shape is refused."""
+    from core.training.network import NetConfig, WatchNet
+
+    base = T.train(_cfg(tmp_path, "base"), fresh=True, quiet=True)
+    old = torch.load(base["checkpoint"], weights_only=False)
+    cfg = _cfg(tmp_path, "motion")
+    cfg["model"]["motion_features"] = True
+    new = WatchNet(T._dataclass_from(NetConfig, cfg["model"])).eval()
+    assert T.init_weights(new, base["checkpoint"]) == 4
+    ref = WatchNet(NetConfig(**old["net"])).eval()
+    ref.load_state_dict(old["model"])
+    g = torch.Generator().manual_seed(0)
+    x = [torch.randn(1, 12, *s, generator=g) for s in ((21, 3), (3,), (6,), (4,), (64,))]
+    x[1][..., 2] = x[1][..., 2].abs() + 0.2
+    v = torch.ones(1, 12)
+    with torch.no_grad():
+        assert torch.allclose(new(*x, v), ref(*x, v), atol=1e-6)
+    cfg["train"].update(steps=6, schedule_from=4, init_from=base["checkpoint"])
+    run = T.train(cfg, quiet=True)
+    assert run["step"] == 6
+    moved = torch.load(run["checkpoint"], weights_only=False)["model"]["embed_motion.2.weight"]
+    assert moved.abs().sum() > 0
+    wide = WatchNet(NetConfig(d_model=64, layers=1, heads=2))
+    with pytest.raises((ValueError, RuntimeError)):
+        T.init_weights(wide, base["checkpoint"])

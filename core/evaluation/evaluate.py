@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputFormatError
-from ..geometry import resample_linear, resample_rotations
+from ..geometry import resample_linear, resample_rotations, sixd_to_matrix
 from ..model.decoder import Decoded
 from ..model.onnx_runner import WatchRunner
 from ..model.output_layout import CONDITION_NAMES
@@ -52,6 +52,7 @@ COLUMNS = (
     "Accel",
     "CamRot",
     "CamTrans",
+    "LocalRot",
 )
 
 
@@ -88,10 +89,12 @@ def evaluate_sequence(
 ) -> dict[str, float]:
     """Metrics of one filmed sequence (film()'s dict) for one ablation row."""
     cond = {n: seq[n] for n in CONDITION_NAMES}
-    dec = run_model(cond, seq["valid"], runner, ablation, foot_lock, default_rest_joints(), smooth=smooth)
+    dec = run_model(cond, seq["valid"], runner, ablation, foot_lock, default_rest_joints(), smooth=smooth,
+                    hinge=foot_lock)  # fmt: skip
     jw, jc = predicted_joints(dec)
     cams = (dec.R_cam, dec.cam_t, seq["cam_R"], seq["cam_t"])
-    return sequence_metrics(jw, seq["joints_w"], jc, seq["joints_c"], cams, seq["valid"])
+    rots = (dec.body_pose, sixd_to_matrix(seq["body_pose"]))
+    return sequence_metrics(jw, seq["joints_w"], jc, seq["joints_c"], cams, seq["valid"], rots=rots)
 
 
 # protocol -> (the training simulation's camera kind, probability of handheld shake)
@@ -180,7 +183,9 @@ def score_results(pred: Any, gt: Any) -> dict[str, float]:
     valid = np.asarray(gt.valid) & np.asarray(pred.valid)
     k = slice(None, None, step)
     cams = (pred.cam_R[k], pred.cam_t[k], gt.cam_R[k], gt.cam_t[k])
-    return sequence_metrics(pw[k], gw[k], pc[k], gc[k], cams, valid[k], float(gt.mocap_framerate) / step)
+    rots = (pred.local_rotations()[k, 1:22], gt.local_rotations()[k, 1:22])
+    fps = float(gt.mocap_framerate) / step
+    return sequence_metrics(pw[k], gw[k], pc[k], gc[k], cams, valid[k], fps, rots=rots)
 
 
 def evaluate_result_files(pred_path: str, gt_path: str) -> dict[str, float]:

@@ -13,6 +13,9 @@ Joints are (T, J, 3) in metres; results are per-frame arrays (their mean is the 
 - frames without a person (``valid`` False) are dropped, as WHAM and GVHMR do; the temporal metrics
   (Jitter, Accel, Foot sliding) take only differences whose frames are all valid, so a gap where the
   person left the picture is not counted as one huge jump.
+- LocalRot (deg): mean geodesic angle between predicted and true local rotations of joints 1..21
+  (not in GVHMR's set). Joint positions cannot see a thigh twisted about its own axis with the
+  knee bent sideways to make up for it, but a skinned mesh and a retargeted rig can.
 - camera: rotation error (deg, geodesic) and translation error (m) of the camera trajectory; both
   trajectories start at the origin with identity heading, so no alignment is applied.
 """
@@ -130,6 +133,12 @@ def camera_errors(
     return rot, np.linalg.norm(np.asarray(pred_t) - np.asarray(gt_t), axis=-1)
 
 
+def local_rotation_error(pred_rot: np.ndarray, gt_rot: np.ndarray) -> np.ndarray:
+    """Mean geodesic angle (deg) per frame: local rotations (T, J, 3, 3) x2 -> (T,)."""
+    rel = np.swapaxes(np.asarray(gt_rot), -1, -2) @ np.asarray(pred_rot)
+    return np.degrees(rotation_angle(rel)).mean(-1)
+
+
 def consecutive_valid(valid: np.ndarray, n: int) -> np.ndarray:
     """(T,) bool -> (T - n + 1,) bool: True where frames t .. t+n-1 are all valid."""
     v = np.asarray(valid, dtype=bool)
@@ -150,11 +159,12 @@ def sequence_metrics(
     cams: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
     valid: np.ndarray | None = None,
     fps: float = 30.0,
+    rots: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, float]:
     """All metrics of one sequence as means.
 
     pred_w, gt_w (T, J, 3) world joints; pred_c, gt_c (T, J, 3) camera-space joints;
-    cams = (pred_R, pred_t, gt_R, gt_t). Frames with ``valid`` False are dropped (as WHAM and GVHMR
+    cams = (pred_R, pred_t, gt_R, gt_t); rots = (pred, gt) local rotations (T, 21, 3, 3) of joints 1..21. Frames with ``valid`` False are dropped (as WHAM and GVHMR
     do); Jitter, Accel and Foot sliding count only differences over consecutive valid frames.
     """
     keep = np.ones(len(gt_w), bool) if valid is None else np.asarray(valid, bool)
@@ -180,4 +190,6 @@ def sequence_metrics(
         rot, tr = camera_errors(*(np.asarray(c)[keep] for c in cams))
         out["CamRot"] = _mean(rot)
         out["CamTrans"] = _mean(tr)
+    if rots is not None:
+        out["LocalRot"] = _mean(local_rotation_error(*(np.asarray(r)[keep] for r in rots)))
     return out

@@ -54,12 +54,13 @@ class Row(NamedTuple):
     smooth: bool = True
     foot_lock: bool = True
     pin_feet: bool = False
+    hinge: bool = True
     keypoints: str = "detector"  # or 'truth'
 
 
 ROWS: dict[str, Row] = {
     "WATCH full": Row("full"),
-    "WATCH full, no post-process": Row("full", smooth=False, foot_lock=False),
+    "WATCH full, no post-process": Row("full", smooth=False, foot_lock=False, hinge=False),
     "WATCH full, feet pinned": Row("full", pin_feet=True),
     "w/o camera translation cue": Row("no_cam_vel"),
     "hard decoding": Row("hard"),
@@ -129,7 +130,7 @@ def with_truth_keypoints(obs: dict[str, np.ndarray], truth: Result) -> dict[str,
 
 def predicted_result(obs: dict[str, np.ndarray], runner: WatchRunner, row: Row) -> Result:
     kwargs = predict(obs, runner, foot_lock=row.foot_lock, ablation=row.ablation, smooth=row.smooth,
-                     pin_feet=row.pin_feet)  # fmt: skip
+                     pin_feet=row.pin_feet, hinge=row.hinge)  # fmt: skip
     return result_from_world(**kwargs, source="benchmark")
 
 

@@ -18,6 +18,7 @@ from ..cliff import weak_cam_to_translation
 from ..geometry import sixd_to_matrix
 from ..heading import camera_orientation, integrate_velocity
 from .foot_lock import lock_feet
+from .limb_hinges import hinge_limbs
 from .output_layout import OUTPUT_SIZE, split_outputs
 
 
@@ -72,6 +73,7 @@ def decode(
     foot_lock: bool = False,
     rest_joints: np.ndarray | None = None,
     pin_feet: bool = False,
+    hinge: bool = False,
 ) -> Decoded:
     """Raw outputs (T, OUTPUT_SIZE) + conditions -> :class:`Decoded`.
 
@@ -82,8 +84,9 @@ def decode(
     v_h; otherwise eq. 7 integrates v_h from the first valid frame a, where the pelvis is put
     through the camera (``p_a = cam_t_a + R_cam_a transl_c_a``; a = 0 gives the paper's
     ``p0 = R_cam_0 transl_c_0``). Frames without a person hold the nearest valid transl_c.
-    ``foot_lock`` runs core.model.foot_lock (the pelvis lock; with ``pin_feet`` the leg IK too) on
-    the skeleton ``rest_joints`` (22, 3) in S at unit scale, scaled by the predicted body scale.
+    ``hinge`` turns knees and elbows about their flexion axes only (core.model.limb_hinges), then
+    ``foot_lock`` runs core.model.foot_lock (the pelvis lock; with ``pin_feet`` the leg IK too), both
+    on the skeleton ``rest_joints`` (22, 3) in S at unit scale, scaled by the predicted body scale.
     """
     outputs = np.asarray(outputs, dtype=np.float64)
     if outputs.ndim != 2 or outputs.shape[1] != OUTPUT_SIZE:
@@ -111,9 +114,11 @@ def decode(
     contact = np.clip(o["contact"], 0.0, 1.0)
     scale = window_body_scale(o["body_scale"][:, 0], valid)
     dec = Decoded(body_pose, R_hc, transl_c, R_cam, R_hw, pelvis_w, cam_t, contact, scale)
+    if (hinge or foot_lock) and rest_joints is None:
+        raise ValueError("hinge and foot_lock need rest_joints (22, 3)")
+    if hinge:
+        dec.body_pose = hinge_limbs(dec.local_rot, np.asarray(rest_joints)[:22] * scale)[:, 1:]
     if foot_lock:
-        if rest_joints is None:
-            raise ValueError("foot_lock needs rest_joints (22, 3)")
         local, dec.pelvis_w = lock_feet(
             dec.local_rot, dec.pelvis_w, contact, np.asarray(rest_joints)[:22] * scale, pin=pin_feet
         )

@@ -44,11 +44,13 @@ def run_model(
     cancel: CancelToken | None = None,
     smooth: bool = False,
     pin_feet: bool = False,
+    hinge: bool = False,
 ) -> Decoded:
     """30 Hz conditions -> decoded 30 Hz motion (network + analytical decoder).
 
     smooth: Gaussian smoothing of the raw outputs over time (core.model.smoothing) first;
-    foot_lock (with rest_joints) and pin_feet: core.model.foot_lock after decoding.
+    hinge (with rest_joints): knees and elbows as hinges (core.model.limb_hinges) after decoding;
+    foot_lock (with rest_joints) and pin_feet: core.model.foot_lock after that.
     """
     c = apply_ablation(conditions, ablation)
     raw = runner(c, valid, progress=progress, cancel=cancel)
@@ -63,6 +65,7 @@ def run_model(
         foot_lock=foot_lock,
         rest_joints=rest_joints,
         pin_feet=pin_feet,
+        hinge=hinge,
     )
 
 
@@ -75,11 +78,13 @@ def predict(
     cancel: CancelToken | None = None,
     smooth: bool = True,
     pin_feet: bool = False,
+    hinge: bool = True,
 ) -> dict[str, Any]:
     """Observations (see core.model.conditions) -> keyword arguments of result_from_world (no source).
 
-    smooth and foot_lock are the post-processes (temporal smoothing; the pelvis lock on contacts);
-    pin_feet (with foot_lock) also bends the legs so that planted feet stay still.
+    smooth, hinge and foot_lock are the post-processes (temporal smoothing; knees and elbows bent
+    about their flexion axes only; the pelvis lock on contacts); pin_feet (with foot_lock) also
+    bends the legs so that planted feet stay still.
     """
     from ..default_body import default_rest_joints
 
@@ -87,7 +92,7 @@ def predict(
     cond, valid, info = observations_to_conditions(obs)
     rest = default_rest_joints()
     dec = run_model(cond, valid, runner, ablation, foot_lock, rest[:22], scaled(progress, 0.0, 0.9), cancel,
-                    smooth=smooth, pin_feet=pin_feet)  # fmt: skip
+                    smooth=smooth, pin_feet=pin_feet, hinge=hinge)  # fmt: skip
     rest_scaled = rest * dec.body_scale
     T, fps = info["T"], info["fps"]
     nat = decoded_to_native(dec, fps, T, info["frame_times"])

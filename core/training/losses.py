@@ -40,6 +40,9 @@ class LossWeights:
     traj: float = 1.0
     cam: float = 1.0
     static: float = 1.0
+    # extra factor on L_simple's body-pose term: at 1 it is ~2 % of the total, and the network
+    # learned twisted thighs with sideways knees that put the joints in the right places
+    simple_body_pose: float = 1.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -86,7 +89,7 @@ def watch_loss(
     valid = batch["valid"].bool()
     terms: dict[str, torch.Tensor] = {}
     simple = simple_loss(pred, batch)
-    terms["simple"] = sum(simple.values())
+    terms["simple"] = sum(simple.values()) + (w.simple_body_pose - 1.0) * simple["body_pose"]
 
     dec = dt.decode(pred, batch["cam_angvel"], batch["bbox"], batch["valid"])
     o = split_outputs(pred)

@@ -15,7 +15,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..model.output_layout import CONDITION_NAMES, OUTPUT_SIZE, OUTPUT_SLICES
-from ..window_spec import condition_size
+from ..window_spec import NUM_KP, condition_size
 
 # Fixed affine of the raw output space: output = mean + std * head. L_simple divides errors by std,
 # so every target contributes on a comparable scale (metres-per-frame velocities are ~0.05).
@@ -70,6 +70,9 @@ class NetConfig:
     dropout: float = 0.1
     lm3d_dropout: float = 0.5  # probability per window that the lm3d condition is dropped in training
     rope_base: float = 10000.0
+    # per-frame temporal differences of the box feature and keypoints as one more summed condition
+    # (computed inside the graph, so the ONNX inputs are unchanged)
+    motion_features: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -88,6 +91,34 @@ def apply_rope(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.T
     """Rotate feature pairs (first half, second half) of x (B, H, L, D) by position angles."""
     x1, x2 = x.chunk(2, dim=-1)
     return torch.cat([x1 * cos - x2 * sin, x1 * sin + x2 * cos], dim=-1)
+
+
+MOTION_FEATURE_SIZE = 2 * (3 + 2 * NUM_KP + 1)
+_BOX_RATE_GAIN = 30.0  # box-feature steps per 30 Hz frame are ~0.01: bring them to ~1
+_KP_RATE_GAIN = 10.0  # keypoint steps in box units (half a box = 1) are ~0.05
+
+
+def motion_features(kp2d: torch.Tensor, bbox: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Backward and forward frame differences (B, L, MOTION_FEATURE_SIZE) of the box and keypoints.
+
+    kp2d (B, L, 21, 3), bbox (B, L, 3) CLIFF feature, valid (B, L) float. Per direction: 3 box
+    columns (the scale as log(s/f), so its difference is the relative approach rate), 42 keypoint
+    columns, and a flag that the difference exists. A difference is zero where either frame is
+    invalid, or (for a keypoint) missing in either. The per-frame MLPs cannot
+    see neighbouring frames, and attention recovers a precise one-frame difference poorly, while
+    the pelvis velocity v_h is about exactly such differences (image motion and looming).
+    """
+    B, L = bbox.shape[:2]
+    box = torch.cat([bbox[..., :2], torch.log(bbox[..., 2:3].clamp_min(1e-4))], -1) * _BOX_RATE_GAIN
+    both = valid[:, 1:] * valid[:, :-1]  # (B, L-1)
+    seen = (kp2d[..., 2] > 0).to(kp2d.dtype)
+    kp_both = (seen[:, 1:] * seen[:, :-1] * both[..., None])[..., None]  # (B, L-1, 21, 1)
+    d_box = (box[:, 1:] - box[:, :-1]) * both[..., None]
+    d_kp = ((kp2d[:, 1:, :, :2] - kp2d[:, :-1, :, :2]) * kp_both * _KP_RATE_GAIN).flatten(2)
+    step = torch.cat([d_box, d_kp, both[..., None]], -1)
+    # the first frame's shape (step[:, :1] is empty for a one-frame window)
+    pad = torch.zeros_like(torch.cat([box[:, :1], kp2d[:, :1, :, :2].flatten(2), valid[:, :1, None]], -1))
+    return torch.cat([torch.cat([pad, step], 1), torch.cat([step, pad], 1)], -1)
 
 
 class Block(nn.Module):
@@ -133,6 +164,11 @@ class WatchNet(nn.Module):
                 for n in CONDITION_NAMES
             }
         )
+        if self.cfg.motion_features:
+            self.embed_motion = nn.Sequential(nn.Linear(MOTION_FEATURE_SIZE, d), nn.GELU(), nn.Linear(d, d))
+            with torch.no_grad():  # starts as a no-op, so a checkpoint without it fine-tunes from itself
+                self.embed_motion[2].weight.zero_()
+                self.embed_motion[2].bias.zero_()
         self.blocks = nn.ModuleList([Block(self.cfg) for _ in range(self.cfg.layers)])
         self.norm = nn.LayerNorm(d)
         self.head = nn.Linear(d, OUTPUT_SIZE)
@@ -167,6 +203,8 @@ class WatchNet(nn.Module):
             "lm3d": lm3d,
         }
         x = sum(self.embed[n](feats[n]) for n in CONDITION_NAMES)
+        if self.cfg.motion_features:
+            x = x + self.embed_motion(motion_features(kp2d, bbox, valid))
         # padding / unseen frames are not attended to; a large finite bias keeps an all-invalid window finite
         bias = ((1.0 - valid) * -1e4)[:, None, None, :]
         cos, sin = rope_tables(L, self.cfg.d_model // self.cfg.heads, self.cfg.rope_base, x.device)

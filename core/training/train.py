@@ -252,6 +252,8 @@ def train(cfg: dict, fresh: bool = False, max_steps: int | None = None, quiet: b
         step, best = int(state["step"]), float(state.get("best", best))
         if "torch_rng" in state:  # dropout masks continue as if never interrupted
             torch.set_rng_state(state["torch_rng"])
+    elif tr.get("init_from"):
+        step = init_weights(model, str(tr["init_from"]))
     total = int(tr.get("steps", 1000))
     sched0 = int(tr.get("schedule_from", 0))
     if not 0 <= sched0 < total:
@@ -316,6 +318,20 @@ def train(cfg: dict, fresh: bool = False, max_steps: int | None = None, quiet: b
         sys.stderr.write("\n")
     return {"step": step, "steps_per_s": (step - s0) / max(time.time() - t0, 1e-9), "val": last_val,
             "params": count_parameters(model), "checkpoint": str(ckpt), "log": str(log_path)}  # fmt: skip
+
+
+def init_weights(model: WatchNet, path: str) -> int:
+    """Load another run's weights into ``model`` (a fresh optimizer follows); returns its step.
+
+    A branch this config adds (``embed_motion``) may be absent from the checkpoint: it starts as
+    built (a zero output, so the model starts as the checkpoint's). Any other mismatch is an error.
+    """
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    missing, unexpected = model.load_state_dict(state["model"], strict=False)
+    bad = [k for k in missing if not k.startswith("embed_motion.")] + list(unexpected)
+    if bad:
+        raise ValueError(f"{path} does not fit this model config: {bad[:5]}")
+    return int(state["step"])
 
 
 def apply_overrides(cfg: dict, items: list[str]) -> dict:
