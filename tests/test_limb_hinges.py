@@ -6,7 +6,7 @@ import numpy as np
 
 from core.default_body import default_rest_joints
 from core.geometry import axis_angle_to_matrix, random_rotations, rotation_angle
-from core.model.limb_hinges import HINGES, hinge_limbs, twist_angle
+from core.model.limb_hinges import BENT_DEG, HINGES, hinge_limbs, twist_angle
 from core.skeleton import forward_kinematics
 
 REST = default_rest_joints()[:22]
@@ -61,17 +61,18 @@ def test_hinges_turn_about_their_flexion_axis_only_and_joints_stay() -> None:
     before, after = _joints(local), _joints(fixed)
     for p, h, e, ax, _ in HINGES:
         ax = np.asarray(ax)
-        theta = twist_angle(fixed[:, h], ax)
-        np.testing.assert_allclose(fixed[:, h], axis_angle_to_matrix(theta[:, None] * ax), atol=1e-9)
         u, v = before[:, h] - before[:, p], before[:, e] - before[:, h]
-        bend = np.degrees(
-            np.arccos(np.einsum("ti,ti->t", u, v) / np.linalg.norm(u, axis=1) / np.linalg.norm(v, axis=1))
-        )
-        bent = bend > 20.0
-        # where the limb is bent, the hinge and its end stay where the prediction put them (as far
-        # as a hinge reaches: the rest bones are not exactly perpendicular to the axis)
-        assert np.abs(after[bent][:, h] - before[bent][:, h]).max() < 0.02
-        assert np.median(np.linalg.norm(after[bent][:, e] - before[bent][:, e], axis=-1)) < 0.01
+        cos = np.einsum("ti,ti->t", u, v) / np.linalg.norm(u, axis=1) / np.linalg.norm(v, axis=1)
+        bent = np.degrees(np.arccos(cos)) > BENT_DEG
+        assert 10 < bent.sum() < T
+        # a bent limb's hinge turns about its axis only; a nearly straight one blends towards the
+        # prediction, which has no plane to put the axis in
+        theta = twist_angle(fixed[bent][:, h], ax)
+        np.testing.assert_allclose(fixed[bent][:, h], axis_angle_to_matrix(theta[:, None] * ax), atol=1e-9)
+        # the hinge and its end stay where the prediction put them (as far as a hinge reaches:
+        # the rest bones are not exactly perpendicular to the axis)
+        assert np.abs(after[:, h] - before[:, h]).max() < 0.02
+        assert np.median(np.linalg.norm(after[:, e] - before[:, e], axis=-1)) < 0.01
     untouched = [j for j in range(22) if j not in {x for c in HINGES for x in c[:3]}]
     np.testing.assert_allclose(fixed[:, untouched], local[:, untouched], atol=1e-12)
     # a foot keeps its W orientation, a hand its local rotation

@@ -9,7 +9,8 @@ clips). :func:`hinge_limbs` keeps the predicted parent, hinge and end positions 
 orientation and re-solves the limb so that its hinge has only the flexion turn: the hinge angle
 reproduces the predicted angle between the two bones, and the parent's rotation is the one that
 points both bones where the prediction has them; a foot keeps its predicted W orientation. A nearly straight limb has no plane to point
-into, so there the parent keeps its predicted turn (blended over ``STRAIGHT_DEG`` .. ``BENT_DEG``).
+into: there parent and hinge keep their predicted turns (blended over ``STRAIGHT_DEG`` ..
+``BENT_DEG``, so that nothing jumps and the joints stay where they were).
 
 Pure numpy; rotations (T, 22, 3, 3) local, joint 0 = body-to-W.
 """
@@ -36,6 +37,10 @@ _EPS = 1e-9
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
+
+
+def _slerp(R0: np.ndarray, R1: np.ndarray, w: np.ndarray) -> np.ndarray:
+    return quat_to_matrix(slerp_quat(matrix_to_quat(R0), matrix_to_quat(R1), w))
 
 
 def twist_angle(R: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -85,10 +90,11 @@ def hinge_limbs(local_rot: np.ndarray, rest_joints: np.ndarray) -> np.ndarray:
         solved = best_rotation(src, np.stack([u, v], 1))
         bend = np.degrees(np.arccos(np.clip(cos_bend, -1.0, 1.0)))
         w = np.clip((bend - STRAIGHT_DEG) / (BENT_DEG - STRAIGHT_DEG), 0.0, 1.0)
-        G_p = quat_to_matrix(slerp_quat(matrix_to_quat(G[:, p]), matrix_to_quat(solved), w))
-        G_h = G_p @ hinge
+        G_p = _slerp(G[:, p], solved, w)
+        local_h = _slerp(local[:, h], hinge, w)
+        G_h = G_p @ local_h
         local[:, p] = np.swapaxes(G[:, PARENTS[p]], -1, -2) @ G_p
-        local[:, h] = hinge
+        local[:, h] = local_h
         if end_in_world:
             local[:, e] = np.swapaxes(G_h, -1, -2) @ G[:, e]
         G[:, p], G[:, h] = G_p, G_h
