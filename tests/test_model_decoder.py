@@ -108,14 +108,14 @@ def test_smoothing_removes_frame_noise_and_keeps_slow_motion() -> None:
     out = smooth_outputs(slow + noise)
     assert out.shape == slow.shape
     assert np.abs(out - slow)[10:-10].std() < 0.4 * noise.std()
-    # the running median flattens the crest of a slow movement by a few percent, no more
-    assert np.abs(smooth_outputs(slow) - slow)[5:-5].max() < 0.04
-    # the Gaussian alone damps a 3 s movement by 1 - exp(-(2 pi sigma / 90)^2 / 2): 1.5 % at sigma 2.5
-    assert np.abs(smooth_outputs(slow, median=0) - slow)[5:-5].max() < 0.02
+    # the Gaussian damps a 3 s movement by 1 - exp(-(2 pi sigma / 90)^2 / 2): 3.8 % at sigma 4;
+    # the Hampel filter takes a few more percent off the crest at most
+    assert np.abs(smooth_outputs(slow, median=0) - slow)[5:-5].max() < 0.04
+    assert np.abs(smooth_outputs(slow) - slow)[5:-5].max() < 0.06
     assert np.array_equal(smooth_outputs(slow[:2]), slow[:2])
 
 
-def test_the_running_median_removes_a_short_flip_and_keeps_a_step() -> None:
+def test_the_hampel_filter_removes_a_short_flip_and_keeps_a_step() -> None:
     from core.model.smoothing import MEDIAN_FRAMES, smooth_outputs
 
     x = np.zeros((120, 2))
@@ -123,7 +123,13 @@ def test_the_running_median_removes_a_short_flip_and_keeps_a_step() -> None:
     x[20:25, 0] = -1.0  # five frames of a flipped heading
     out = smooth_outputs(x)
     assert np.abs(out[15:30, 0]).max() < 1e-9  # the flip is gone, not smeared
-    assert out[:50].max() < 1e-9 and np.all(np.abs(out[70:] - 1.0) < 1e-9)
+    assert out[:45].max() < 1e-9 and np.all(np.abs(out[75:] - 1.0) < 1e-9)  # Gaussian reach: 3 sigma
     assert 0.0 < out[60, 1] < 1.0  # the step is only softened by the Gaussian at its edge
     gauss_only = smooth_outputs(x, median=0)
-    assert np.abs(gauss_only[18:27, 0]).max() > 0.3 and MEDIAN_FRAMES > 5
+    assert np.abs(gauss_only[18:27, 0]).max() > 0.2 and MEDIAN_FRAMES > 5
+    # values that are not outliers pass the Hampel filter untouched (a running median would not)
+    from core.model.smoothing import hampel
+
+    noise = np.random.default_rng(0).normal(0, 1, (200, 3))
+    kept = hampel(noise) == noise
+    assert 0.5 < kept.mean() < 1.0
