@@ -30,18 +30,28 @@ def window_starts(T: int, window: int, overlap: int) -> list[int]:
 
 
 def blend_weights(starts: list[int], window: int, T: int) -> np.ndarray:
-    """Cross-fade weights (n_windows, window): linear ramps over each overlap with a neighbour."""
+    """Cross-fade weights (n_windows, window): smooth ramps over each overlap with a neighbour.
+
+    The ramp is C2 (smootherstep): two windows disagree on the velocities, and a linear ramp's
+    kinks put a spike into the integrated trajectory's third derivative (Jitter) at both ends of
+    every seam.
+    """
     n = min(window, T)
     w = np.ones((len(starts), n))
     i = np.arange(n) + 0.5
     for k, s in enumerate(starts):
         if k > 0:
             ov = starts[k - 1] + n - s
-            w[k] *= np.clip(i / ov, 0.0, 1.0)
+            w[k] *= _smootherstep(i / ov)
         if k + 1 < len(starts):
             ov = s + n - starts[k + 1]
-            w[k] *= np.clip((n - i) / ov, 0.0, 1.0)
+            w[k] *= _smootherstep((n - i) / ov)
     return np.maximum(w, 1e-6)
+
+
+def _smootherstep(u: np.ndarray) -> np.ndarray:
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * u * (u * (6.0 * u - 15.0) + 10.0)
 
 
 class WatchRunner:
