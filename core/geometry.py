@@ -157,6 +157,23 @@ def rot_z(angle: np.ndarray | float) -> np.ndarray:
     return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
 
 
+def turns_to_dot(u: np.ndarray, v: np.ndarray, axis: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Both angles phi (..., 2) that turn v about the unit ``axis`` so that u . R_axis(phi) v = target.
+
+    u, v, axis (..., 3) and target (...) broadcast together. With Rodrigues' formula the dot
+    product is u.v_par + cos(phi) u.v_perp + sin(phi) u.(axis x v); a target it cannot reach is
+    clamped to the nearest one it can (the two roots then coincide).
+    """
+    u, v, axis = (np.asarray(x, dtype=np.float64) for x in (u, v, axis))
+    v_par = np.sum(v * axis, -1, keepdims=True) * axis
+    a = np.sum(u * (v - v_par), -1)
+    b = np.sum(u * np.cross(axis, v), -1)
+    k = np.asarray(target, dtype=np.float64) - np.sum(u * v_par, -1)
+    alpha = np.arctan2(b, a)
+    delta = np.arccos(np.clip(k / np.maximum(np.hypot(a, b), _EPS), -1.0, 1.0))
+    return np.stack([alpha + delta, alpha - delta], -1)
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Angle in radians of each rotation (..., 3, 3) -> (...,), robust near 0 and pi."""
     R = np.asarray(R, dtype=np.float64)

@@ -171,3 +171,19 @@ def test_best_rotation_recovers_rotations_and_never_reflects():
     assert np.allclose(best_rotation(a, b_bad, w), R, atol=1e-2)
     mirrored = a * [1.0, 1.0, -1.0]  # the best orthogonal map is a reflection: a rotation is returned
     assert np.allclose(np.linalg.det(best_rotation(a, mirrored)), 1.0)
+
+
+def test_turns_to_dot_reach_the_target_dot_product() -> None:
+    from core.geometry import axis_angle_to_matrix, turns_to_dot
+
+    rng = np.random.default_rng(5)
+    u, v = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    axis = rng.normal(size=(50, 3))
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    # a reachable target: the dot product after some turn
+    target = np.einsum("ni,nij,nj->n", u, axis_angle_to_matrix(axis * rng.uniform(-3, 3, (50, 1))), v)
+    roots = turns_to_dot(u, v, axis, target)
+    assert roots.shape == (50, 2)
+    for k in range(2):
+        R = axis_angle_to_matrix(axis * roots[:, k : k + 1])
+        np.testing.assert_allclose(np.einsum("ni,nij,nj->n", u, R, v), target, atol=1e-9)

@@ -6,9 +6,10 @@
 
 For each camera protocol (static; follow = walking/following; orbit; handheld) every held-out clip
 is filmed (core.evaluation.synthetic.film: exact gyro / VO direction, 2 px keypoint noise; or with
-``--observations sim`` the training simulation's detector, gyro and VO noise) and run through four rows:
-WATCH full, w/o camera translation cue (cam_vel zeroed), hard decoding (pelvis_w = cam_t + R_cam
-transl_c) and the static-camera assumption (cam_angvel = identity, cam_vel invalid). Metrics are
+``--observations sim`` the training simulation's detector, gyro and VO noise) and run through the
+rows of ``ROWS``: WATCH full (raw, with smoothing, with all of the add-on's post-processes), w/o
+camera translation cue (cam_vel zeroed), hard decoding (pelvis_w = cam_t + R_cam transl_c) and the
+static-camera assumption (cam_angvel = identity, cam_vel invalid). Metrics are
 core.evaluation.metrics (GVHMR definitions), averaged over clips.
 """
 
@@ -17,7 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -32,14 +33,27 @@ from ..window_spec import NET_FPS
 from .metrics import sequence_metrics
 from .synthetic import PROTOCOLS, default_rest_joints, film, procedural_motion
 
-# row -> (ablation of core.model.predict, post-processes: temporal smoothing, foot lock)
-ROWS = {
-    "WATCH full": ("full", False, False),
-    "WATCH full + smoothing": ("full", True, False),
-    "WATCH full + smoothing + foot lock": ("full", True, True),
-    "w/o camera translation cue": ("no_cam_vel", False, False),
-    "hard decoding": ("hard", False, False),
-    "static-camera assumption": ("static_camera", False, False),
+
+class Row(NamedTuple):
+    """One row of a table: core.model.predict's ablation, its post-processes, whose keypoints
+    (``keypoints`` is the rendered benchmark's: 'detector' or 'truth')."""
+
+    ablation: str
+    smooth: bool = True
+    foot_lock: bool = True
+    pin_feet: bool = False
+    hinge: bool = True
+    keypoints: str = "detector"
+
+
+_RAW = {"smooth": False, "foot_lock": False, "hinge": False}
+ROWS: dict[str, Row] = {
+    "WATCH full": Row("full", **_RAW),
+    "WATCH full + smoothing": Row("full", foot_lock=False, hinge=False),
+    "WATCH full + smoothing + hinges + foot lock": Row("full"),
+    "w/o camera translation cue": Row("no_cam_vel", **_RAW),
+    "hard decoding": Row("hard", **_RAW),
+    "static-camera assumption": Row("static_camera", **_RAW),
 }
 COLUMNS = (
     "WA-MPJPE100",
@@ -86,11 +100,12 @@ def evaluate_sequence(
     ablation: str,
     smooth: bool = False,
     foot_lock: bool = False,
+    hinge: bool = False,
 ) -> dict[str, float]:
-    """Metrics of one filmed sequence (film()'s dict) for one ablation row."""
+    """Metrics of one filmed sequence (film()'s dict) for one ablation and its post-processes."""
     cond = {n: seq[n] for n in CONDITION_NAMES}
     dec = run_model(cond, seq["valid"], runner, ablation, foot_lock, default_rest_joints(), smooth=smooth,
-                    hinge=foot_lock)  # fmt: skip
+                    hinge=hinge)  # fmt: skip
     jw, jc = predicted_joints(dec)
     cams = (dec.R_cam, dec.cam_t, seq["cam_R"], seq["cam_t"])
     rots = (dec.body_pose, sixd_to_matrix(seq["body_pose"]))
@@ -140,8 +155,10 @@ def evaluate_protocols(
                 seq = film(motion, protocol, rng, kp_noise_px=kp_noise_px)
             if seq["valid"].sum() < 10:
                 continue
-            for row, (ablation, smooth, lock) in ROWS.items():
-                per_row[row].append(evaluate_sequence(seq, runner, ablation, smooth, lock))
+            for name, r in ROWS.items():
+                per_row[name].append(
+                    evaluate_sequence(seq, runner, r.ablation, r.smooth, r.foot_lock, r.hinge)
+                )
         table[protocol] = {
             row: {k: _nanmean([m[k] for m in ms]) for k in ms[0]} for row, ms in per_row.items() if ms
         }

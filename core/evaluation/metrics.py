@@ -164,8 +164,9 @@ def sequence_metrics(
     """All metrics of one sequence as means.
 
     pred_w, gt_w (T, J, 3) world joints; pred_c, gt_c (T, J, 3) camera-space joints;
-    cams = (pred_R, pred_t, gt_R, gt_t); rots = (pred, gt) local rotations (T, 21, 3, 3) of joints 1..21. Frames with ``valid`` False are dropped (as WHAM and GVHMR
-    do); Jitter, Accel and Foot sliding count only differences over consecutive valid frames.
+    cams = (pred_R, pred_t, gt_R, gt_t); rots = (pred, gt) local rotations (T, 21, 3, 3) of joints
+    1..21. Frames with ``valid`` False are dropped (as WHAM and GVHMR do); Jitter, Accel and Foot
+    sliding count only differences over consecutive valid frames.
     """
     keep = np.ones(len(gt_w), bool) if valid is None else np.asarray(valid, bool)
     pw_all, gw_all = np.asarray(pred_w), np.asarray(gt_w)

@@ -30,7 +30,7 @@ import json
 import os
 import sys
 import time
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -40,22 +40,11 @@ from ..import_options import ImportOptions
 from ..model.onnx_runner import WatchRunner
 from ..model.predict import predict
 from ..result import Result, load_result, result_from_world
-from .evaluate import COLUMNS, _nanmean, evaluate_sequence, net_rate_step, score_results
+from .evaluate import COLUMNS, Row, _nanmean, evaluate_sequence, net_rate_step, score_results
 from .synthetic import default_rest_joints
 
 MOVING = ("panning", "following", "orbiting", "handheld")
 ALL_MOVING = "moving (all four)"
-
-
-class Row(NamedTuple):
-    """One row of the table: core.model.predict's ablation, its post-processes, whose keypoints."""
-
-    ablation: str
-    smooth: bool = True
-    foot_lock: bool = True
-    pin_feet: bool = False
-    hinge: bool = True
-    keypoints: str = "detector"  # or 'truth'
 
 
 ROWS: dict[str, Row] = {
@@ -155,7 +144,7 @@ def simulated_row(truth: Result, runner: WatchRunner, seed: int) -> dict[str, fl
     motion, track, intr = truth_at_net_rate(truth)
     seq = film_motion(motion, track, intr, np.random.default_rng(seed), SimConfig())
     # the simulation's 'valid' is the truth's (>= 4 keypoints in view, pelvis 0.5 m ahead), on the same projection
-    return evaluate_sequence(seq, runner, "full", smooth=True, foot_lock=True)
+    return evaluate_sequence(seq, runner, "full", smooth=True, foot_lock=True, hinge=True)
 
 
 def simulated_detector(truth: Result, seed: int) -> dict[str, np.ndarray]:

@@ -114,14 +114,15 @@ def decode(
     contact = np.clip(o["contact"], 0.0, 1.0)
     scale = window_body_scale(o["body_scale"][:, 0], valid)
     dec = Decoded(body_pose, R_hc, transl_c, R_cam, R_hw, pelvis_w, cam_t, contact, scale)
-    if (hinge or foot_lock) and rest_joints is None:
+    if not (hinge or foot_lock):
+        return dec
+    if rest_joints is None:
         raise ValueError("hinge and foot_lock need rest_joints (22, 3)")
+    rest = np.asarray(rest_joints)[:22] * scale
     if hinge:
-        dec.body_pose = hinge_limbs(dec.local_rot, np.asarray(rest_joints)[:22] * scale)[:, 1:]
+        dec.body_pose = hinge_limbs(dec.local_rot, rest)[:, 1:]
     if foot_lock:
-        local, dec.pelvis_w = lock_feet(
-            dec.local_rot, dec.pelvis_w, contact, np.asarray(rest_joints)[:22] * scale, pin=pin_feet
-        )
+        local, dec.pelvis_w = lock_feet(dec.local_rot, dec.pelvis_w, contact, rest, pin=pin_feet)
         dec.body_pose = local[:, 1:]
     return dec
 

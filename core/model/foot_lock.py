@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import axis_angle_to_matrix, project_to_so3
+from ..geometry import axis_angle_to_matrix, project_to_so3, turns_to_dot
 from ..skeleton import forward_kinematics
 from .output_layout import CONTACT_JOINTS
 from .smoothing import gaussian_smooth
@@ -130,14 +130,8 @@ def two_bone_ik(
     n, _ = _unit(bend_axis)
     l1, l2 = np.linalg.norm(u, axis=-1), np.linalg.norm(v, axis=-1)
     d = np.clip(np.linalg.norm(target - hip, axis=-1), np.abs(l1 - l2) + 1e-4, (l1 + l2) * (1 - 1e-4))
-    # u . v(phi) for the shin v turned by phi about n: u.v_par + cos(phi) u.v_perp + sin(phi) u.(n x v)
-    v_par = np.einsum("ni,ni->n", v, n)[:, None] * n
-    a = np.einsum("ni,ni->n", u, v - v_par)
-    b = np.einsum("ni,ni->n", u, np.cross(n, v))
-    k = (d**2 - l1**2 - l2**2) / 2 - np.einsum("ni,ni->n", u, v_par)
-    r = np.hypot(a, b)
-    alpha, delta = np.arctan2(b, a), np.arccos(np.clip(k / np.maximum(r, _EPS), -1.0, 1.0))
-    phi = _wrap(np.stack([alpha + delta, alpha - delta], -1))  # (N, 2): both roots
+    # |hip -> ankle|^2 = l1^2 + l2^2 + 2 u . v(phi): both turns of the shin that give distance d
+    phi = _wrap(turns_to_dot(u, v, n, (d**2 - l1**2 - l2**2) / 2))  # (N, 2)
     flexion = np.arctan2(np.einsum("ni,ni->n", n, np.cross(u, v)), np.einsum("ni,ni->n", u, v))
     backwards = flexion[:, None] + phi < np.minimum(flexion, 0.0)[:, None] - 1e-6
     pick = np.argmin(np.abs(phi) + 10.0 * backwards, axis=-1)

@@ -4,8 +4,8 @@ The network's joint positions are good (PA-MPJPE) while its local rotations ofte
 twist a thigh 50 deg about its own axis and bend the knee sideways to make up for it, which puts
 hip, knee and ankle in the right places but turns a skinned knee and a retargeted rig's leg
 (docs/MODEL_CARD.md, LocalRot). The training motion never does that: every knee turns about its
-local X, the left elbow about -Y and the right one about +Y (axes within 3 deg on the training
-clips). :func:`hinge_limbs` keeps the predicted parent, hinge and end positions and the end's W
+local X, the left elbow about -Y and the right one about +Y (axes about 4 deg off on average on
+the training clips). :func:`hinge_limbs` keeps the predicted parent, hinge and end positions and the end's W
 orientation and re-solves the limb so that its hinge has only the flexion turn: the hinge angle
 reproduces the predicted angle between the two bones, and the parent's rotation is the one that
 points both bones where the prediction has them; a foot keeps its predicted W orientation. A nearly straight limb has no plane to point
@@ -19,7 +19,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import axis_angle_to_matrix, best_rotation, matrix_to_quat, quat_to_matrix, slerp_quat
+from ..geometry import (
+    axis_angle_to_matrix,
+    best_rotation,
+    matrix_to_quat,
+    quat_to_matrix,
+    slerp_quat,
+    turns_to_dot,
+)
 from ..skeleton import PARENTS, forward_kinematics
 
 # (parent, hinge, end, flexion axis in the hinge's local frame, end keeps its W orientation): a
@@ -55,13 +62,8 @@ def hinge_angle(
     """The turn theta (T,) about ``axis`` of the bone v (3,) that makes the angle between u (3,)
     and R_axis(theta) v have cosine ``cos_target`` (T,) (clamped into what the turn can reach); of
     the two such turns, the one nearer ``near`` (T,)."""
-    v_par = (v @ axis) * axis
-    a = u @ (v - v_par)
-    b = u @ np.cross(axis, v)
-    k = cos_target * np.linalg.norm(u) * np.linalg.norm(v) - u @ v_par
-    r = np.hypot(a, b)
-    alpha, delta = np.arctan2(b, a), np.arccos(np.clip(k / max(r, _EPS), -1.0, 1.0))
-    roots = np.stack([alpha + delta, alpha - delta], -1)
+    target = cos_target * np.linalg.norm(u) * np.linalg.norm(v)
+    roots = turns_to_dot(u, v, axis, target)  # (T, 2)
     roots = (roots - near[:, None] + np.pi) % (2 * np.pi) - np.pi + near[:, None]
     pick = np.argmin(np.abs(roots - near[:, None]), -1)
     return np.take_along_axis(roots, pick[:, None], -1)[:, 0]

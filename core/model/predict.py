@@ -48,7 +48,7 @@ def run_model(
 ) -> Decoded:
     """30 Hz conditions -> decoded 30 Hz motion (network + analytical decoder).
 
-    smooth: Gaussian smoothing of the raw outputs over time (core.model.smoothing) first;
+    smooth: the raw outputs smoothed over time first (core.model.smoothing: Hampel, then Gaussian);
     hinge (with rest_joints): knees and elbows as hinges (core.model.limb_hinges) after decoding;
     foot_lock (with rest_joints) and pin_feet: core.model.foot_lock after that.
     """

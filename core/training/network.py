@@ -108,7 +108,7 @@ def motion_features(kp2d: torch.Tensor, bbox: torch.Tensor, valid: torch.Tensor)
     see neighbouring frames, and attention recovers a precise one-frame difference poorly, while
     the pelvis velocity v_h is about exactly such differences (image motion and looming).
     """
-    B, L = bbox.shape[:2]
+    B = bbox.shape[0]
     box = torch.cat([bbox[..., :2], torch.log(bbox[..., 2:3].clamp_min(1e-4))], -1) * _BOX_RATE_GAIN
     both = valid[:, 1:] * valid[:, :-1]  # (B, L-1)
     seen = (kp2d[..., 2] > 0).to(kp2d.dtype)
@@ -116,8 +116,7 @@ def motion_features(kp2d: torch.Tensor, bbox: torch.Tensor, valid: torch.Tensor)
     d_box = (box[:, 1:] - box[:, :-1]) * both[..., None]
     d_kp = ((kp2d[:, 1:, :, :2] - kp2d[:, :-1, :, :2]) * kp_both * _KP_RATE_GAIN).flatten(2)
     step = torch.cat([d_box, d_kp, both[..., None]], -1)
-    # the first frame's shape (step[:, :1] is empty for a one-frame window)
-    pad = torch.zeros_like(torch.cat([box[:, :1], kp2d[:, :1, :, :2].flatten(2), valid[:, :1, None]], -1))
+    pad = bbox.new_zeros((B, 1, MOTION_FEATURE_SIZE // 2))  # not step[:, :1]: empty when L = 1
     return torch.cat([torch.cat([pad, step], 1), torch.cat([step, pad], 1)], -1)
 
 
