@@ -38,6 +38,9 @@ class ImportOptions:
     SMPL-X model file ``smplx_model_path``). ``collection_name`` None: a new collection named after
     the video. ``foot_lock``: the pelvis moved so that feet the model calls static do not slide;
     ``pin_feet`` (with it): the legs also bent by IK so planted feet stay still (core.model.foot_lock).
+    ``camera_fusion``: the body's and the camera's paths solved together with where the picture puts
+    the body in the camera (core.model.trajectory_fusion), so the body stays on the video plate; off:
+    the paper's soft decoding alone.
 
     ``keypoints_file``: 2D keypoints from another detector (core.perception.keypoint_files) used
     instead of BlazePose. ``model_path``: a WATCH ONNX model other than the bundled one.
@@ -56,6 +59,7 @@ class ImportOptions:
     smplx_model_path: str | None = None
     foot_lock: bool = True
     pin_feet: bool = False
+    camera_fusion: bool = True
     collection_name: str | None = None
     keypoints_file: str | None = None
     model_path: str | None = None

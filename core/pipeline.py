@@ -118,6 +118,7 @@ def run_pipeline(
         runner,
         foot_lock=options.foot_lock,
         pin_feet=options.pin_feet,
+        fuse=options.camera_fusion,
         progress=scaled(progress, _PERCEPTION_SHARE, 1.0),
         cancel=cancel,
     )

@@ -90,6 +90,13 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
         description="Also bend the legs so planted feet stay still: less sliding, a less exact leg pose",
     )
 
+    camera_fusion: BoolProperty(
+        name="Camera Fusion",
+        default=True,
+        description="Solve the body's and the camera's paths with where the video shows the body, so the "
+        "body stays on the video (off: the model's trajectory alone, which drifts)",
+    )
+
     _job = None
     _timer = None
     _opts = None
@@ -116,12 +123,14 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
         row = lay.row()
         row.enabled = self.foot_lock
         row.prop(self, "pin_feet")
+        lay.prop(self, "camera_fusion")
         lay.prop_search(self, "collection", bpy.data, "collections")
 
     def invoke(self, context, event):
         self.mesh = preferences.default_mesh()
         self.foot_lock = preferences.default_foot_lock()
         self.pin_feet = preferences.default_pin_feet()
+        self.camera_fusion = preferences.default_camera_fusion()
         self.camera_motion = preferences.default_camera_motion()
         if context.scene.camera is not None:
             self.camera_object = context.scene.camera.name
@@ -141,6 +150,7 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
             smplx_model_path=preferences.smplx_model_path() or None,
             foot_lock=self.foot_lock,
             pin_feet=self.foot_lock and self.pin_feet,
+            camera_fusion=self.camera_fusion,
             collection_name=self.collection or None,
             threads=preferences.threads(),
         )

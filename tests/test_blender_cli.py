@@ -213,7 +213,7 @@ def test_foot_options_reach_the_pipeline(watch_command, tmp_path, monkeypatch):
     seen = []
 
     def fake(video_path, options, progress_fn, cancel):
-        seen.append((options.foot_lock, options.pin_feet))
+        seen.append((options.foot_lock, options.pin_feet, options.camera_fusion))
         return _fake_pipeline(video_path, options, progress_fn, cancel)
 
     monkeypatch.setattr(job_runner, "run_pipeline", fake)
@@ -221,4 +221,5 @@ def test_foot_options_reach_the_pipeline(watch_command, tmp_path, monkeypatch):
     assert watch_command(["import", video, "--out", str(tmp_path / "a.blend")]) == 0
     assert watch_command(["import", video, "--pin-feet", "--out", str(tmp_path / "b.blend")]) == 0
     assert watch_command(["import", video, "--no-foot-lock", "--out", str(tmp_path / "c.blend")]) == 0
-    assert seen == [(True, False), (True, True), (False, False)]
+    assert watch_command(["import", video, "--no-camera-fusion", "--out", str(tmp_path / "d.blend")]) == 0
+    assert seen == [(True, False, True), (True, True, True), (False, False, True), (True, False, False)]

@@ -80,13 +80,13 @@ def test_preferences_check_the_smplx_file_when_it_is_chosen(tmp_path):
 def test_preference_defaults_reach_the_operator_and_the_api(tmp_path, monkeypatch):
     prefs = preferences.get()
     prefs.default_camera_motion, prefs.default_mesh, prefs.threads = "STATIC", "DEFAULT", 1
-    assert preferences.default_pin_feet() is False
-    prefs.default_pin_feet = True
+    assert preferences.default_pin_feet() is False and preferences.default_camera_fusion() is True
+    prefs.default_pin_feet, prefs.default_camera_fusion = True, False
     try:
         assert (preferences.default_camera_motion(), preferences.default_mesh(), preferences.threads()) == (
             "STATIC", "DEFAULT", 1,
         )  # fmt: skip
-        assert preferences.default_pin_feet() is True
+        assert preferences.default_pin_feet() is True and preferences.default_camera_fusion() is False
         seen = {}
 
         def fake(path, options, progress_fn, cancel):
@@ -100,7 +100,7 @@ def test_preference_defaults_reach_the_operator_and_the_api(tmp_path, monkeypatc
         assert seen["threads"] == 1
     finally:
         prefs.default_camera_motion, prefs.default_mesh, prefs.threads = "ESTIMATE", "NONE", 0
-        prefs.default_pin_feet = False
+        prefs.default_pin_feet, prefs.default_camera_fusion = False, True
 
 
 def test_first_run_checks_name_what_is_missing(monkeypatch, tmp_path):

@@ -96,7 +96,7 @@ def test_video_operator_runs_synchronously_in_background_mode(tmp_path, monkeypa
     monkeypatch.setattr(job_runner, "run_pipeline", fake)
     out = bpy.ops.import_scene.watch_video(
         filepath=video, frame_start=5, frame_end=29, focal_mode="FOV", fov_deg=55.0, camera_motion="STATIC",
-        foot_lock=False, pin_feet=True, mesh="NONE", collection="Takes",
+        foot_lock=False, pin_feet=True, camera_fusion=False, mesh="NONE", collection="Takes",
     )  # fmt: skip
     assert out == {"FINISHED"}
     (path, opts), = fake.calls  # fmt: skip
@@ -108,6 +108,7 @@ def test_video_operator_runs_synchronously_in_background_mode(tmp_path, monkeypa
     )
     assert opts.camera_motion == "STATIC" and opts.foot_lock is False and opts.collection_name == "Takes"
     assert opts.pin_feet is False  # pinning is part of foot locking: off with it
+    assert opts.camera_fusion is False
     assert "dance" in bpy.data.collections["Takes"].children
     assert bpy.data.objects["dance Camera"].data.background_images[0].clip.frame_start == 1 - 5
 

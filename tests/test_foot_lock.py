@@ -11,7 +11,6 @@ from core.model.decoder import decode
 from core.model.foot_lock import (
     PIN_SMOOTH_SIGMA,
     contact_phases,
-    lock_feet,
     lock_pelvis,
     pin_feet,
     pin_weights,
@@ -125,17 +124,16 @@ def test_pins_hold_planted_feet_and_leave_the_rest() -> None:
     assert np.abs(rotation_angle(np.swapaxes(none[:, 0], -1, -2) @ noisy[:, 0])).max() < 1e-12
 
 
-def test_lock_feet_pins_only_when_asked_and_keeps_short_input() -> None:
+def test_pelvis_lock_then_pins_stop_a_sliding_foot_and_keep_short_input() -> None:
     local, pelvis, rest = _walk_in_place(60, 3)
     contact = np.zeros((60, 6))
     contact[:, 0] = contact[:, 1] = 1.0
     sliding = pelvis + np.linspace(0, 0.5, 60)[:, None]
-    loc, pel = lock_feet(local, sliding, contact, rest, pin=True)
+    pel = lock_pelvis(local, sliding, contact, rest)
+    loc = pin_feet(local, pel, contact, rest)
     _, j = forward_kinematics(loc, rest, pel)
     _, j0 = forward_kinematics(local, rest, sliding)
     assert _speed(j[:, 7]).mean() < 1e-3 < 5e-3 < _speed(j0[:, 7]).mean()
-    # without the pins only the pelvis moves: the pose is the network's
-    loc2, pel2 = lock_feet(local, sliding, contact, rest)
-    assert np.allclose(loc2, local) and np.allclose(pel2, pel)
-    one_l, one_p = lock_feet(local[:1], pelvis[:1], contact[:1], rest, pin=True)
+    one_p = lock_pelvis(local[:1], pelvis[:1], contact[:1], rest)
+    one_l = pin_feet(local[:1], one_p, contact[:1], rest)
     assert np.allclose(one_l, local[:1]) and np.allclose(one_p, pelvis[:1])

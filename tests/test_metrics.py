@@ -7,7 +7,7 @@ import pytest
 from model_helpers import OracleRunner, oracle_outputs
 
 from core.evaluation import metrics as M
-from core.evaluation.evaluate import ROWS, evaluate_protocols, evaluate_sequence, format_table
+from core.evaluation.evaluate import ROWS, Row, evaluate_protocols, evaluate_sequence, format_table
 from core.evaluation.synthetic import film, procedural_motion, synthetic_sequence
 from core.geometry import random_rotations, rot_y
 
@@ -94,14 +94,18 @@ def test_harness_scores_an_oracle_near_zero_and_ablations_differently() -> None:
     motion = procedural_motion(200, rng)
     seq = film(motion, "orbit", np.random.default_rng(1))
     oracle = OracleRunner(oracle_outputs(seq))
-    full = evaluate_sequence(seq, oracle, "full")  # type: ignore[arg-type]
+    raw = {"smooth": False, "foot_lock": False, "hinge": False, "fuse": False}
+    full = evaluate_sequence(seq, oracle, Row("full", **raw))  # type: ignore[arg-type]
     assert full["WA-MPJPE100"] < 1.0 and full["PA-MPJPE"] < 1.0 and full["CamRot"] < 1e-2
-    static = evaluate_sequence(seq, oracle, "static_camera")  # type: ignore[arg-type]
+    static = evaluate_sequence(seq, oracle, Row("static_camera", **raw))  # type: ignore[arg-type]
     assert static["CamRot"] > 5.0 and static["W-MPJPE100"] > full["W-MPJPE100"] + 50
-    hard = evaluate_sequence(seq, oracle, "hard")  # type: ignore[arg-type]
+    hard = evaluate_sequence(seq, oracle, Row("hard", **raw))  # type: ignore[arg-type]
     assert hard["WA-MPJPE100"] < 1.0  # exact translations make hard decoding exact too
-    locked = evaluate_sequence(seq, oracle, "full", foot_lock=True)  # type: ignore[arg-type]
-    assert locked["W-MPJPE100"] < 20.0  # pinning the oracle's static feet barely moves it
+    locked = evaluate_sequence(seq, oracle, Row("full", smooth=False, hinge=False, fuse=False))  # type: ignore[arg-type]
+    assert locked["W-MPJPE100"] < 20.0  # locking the oracle's static feet barely moves it
+    # exact outputs agree with the camera-space pelvis, so fusing them changes nearly nothing
+    fused = evaluate_sequence(seq, oracle, Row("full", smooth=False, foot_lock=False, hinge=False))  # type: ignore[arg-type]
+    assert fused["WA-MPJPE100"] < 5.0 and fused["CamTrans"] < 0.05
     table = evaluate_protocols([motion], oracle, ("orbit",), seed=1, kp_noise_px=0.0)  # type: ignore[arg-type]
     assert set(table["orbit"]) == set(ROWS) and "WATCH full" in format_table(table)
 
@@ -113,7 +117,8 @@ def test_harness_films_with_the_training_simulation_too() -> None:
     motion = procedural_motion(150, np.random.default_rng(2))
     for protocol in ("follow", "handheld"):
         seq = film_simulated(motion, protocol, np.random.default_rng(3))
-        full = evaluate_sequence(seq, OracleRunner(oracle_outputs(seq)), "full")  # type: ignore[arg-type]
+        raw = Row("full", smooth=False, foot_lock=False, hinge=False, fuse=False)
+        full = evaluate_sequence(seq, OracleRunner(oracle_outputs(seq)), raw)  # type: ignore[arg-type]
         # the simulated gyro is noisy, so even perfect outputs drift a little in heading
         assert full["WA-MPJPE100"] < 20.0 and full["PA-MPJPE"] < 1.0 and full["CamRot"] < 3.0, protocol
 

@@ -80,14 +80,16 @@ def test_predict_feeds_result_from_world() -> None:
     result_mod = pytest.importorskip("core.result")
     seq = synthetic_sequence(60, np.random.default_rng(3), "handheld")
     runner = OracleRunner(oracle_outputs(seq))
-    kw = predict(_observations(seq), runner, foot_lock=True)  # type: ignore[arg-type]
+    # without the camera fusion: smoothing a shaking camera's exact outputs moves its track by
+    # 0.15 m here, and the fusion would carry that into the pelvis (the camera is what it trusts)
+    kw = predict(_observations(seq), runner, foot_lock=True, fuse=False)  # type: ignore[arg-type]
     res = result_mod.result_from_world(**kw, source="synthetic.mp4")
     assert res.R_hw.shape == (60, 3, 3)
     assert np.abs(res.pelvis_w - seq["pelvis_w"]).max() < 0.05  # foot lock moves the pelvis a little
     kw2 = predict(_observations(seq), runner, smooth=False)  # type: ignore[arg-type]
-    assert np.abs(kw2["pelvis_w"] - seq["pelvis_w"]).max() < 1e-4
+    assert np.abs(kw2["pelvis_w"] - seq["pelvis_w"]).max() < 1e-4  # exact outputs, fused: exact
     # pinning changes only the legs (hips, knees, ankles), never the pelvis lock's trajectory
-    kw3 = predict(_observations(seq), runner, foot_lock=True, pin_feet=True)  # type: ignore[arg-type]
+    kw3 = predict(_observations(seq), runner, foot_lock=True, pin_feet=True, fuse=False)  # type: ignore[arg-type]
     assert np.allclose(kw3["pelvis_w"], kw["pelvis_w"])
     legs = [1, 2, 4, 5, 7, 8]
     others = [j for j in range(22) if j not in legs]

@@ -83,6 +83,11 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument(
         "--pin-feet", action="store_true", help="also bend the legs so planted feet stay still (leg IK)"
     )
+    imp.add_argument(
+        "--no-camera-fusion",
+        action="store_true",
+        help="keep the model's trajectory alone (do not solve it with where the video shows the body)",
+    )
     imp.add_argument("--result", metavar="NPZ", help="use this Result instead of analysing the video")
     imp.add_argument("--save-result", metavar="NPZ", help="also write the Result here")
     imp.add_argument("--output", choices=("blend", "npz"), default="blend", help="batch output kind")
@@ -115,6 +120,7 @@ def _options(a) -> dict:
         "gyro_csv": a.gyro,
         "foot_lock": not a.no_foot_lock,
         "pin_feet": a.pin_feet,
+        "camera_fusion": not a.no_camera_fusion,
         "mesh": MESH_CHOICES[a.mesh],
         "smplx_model_path": a.smplx_model,
         "collection_name": a.collection,

@@ -95,6 +95,11 @@ class WATCH_AddonPreferences(bpy.types.AddonPreferences):
         description="Also bend the legs so planted feet stay still: less sliding, a less exact leg pose",
         default=False,
     )
+    default_camera_fusion: bpy.props.BoolProperty(
+        name="Camera Fusion",
+        description="Solve the body's and the camera's paths with where the video shows the body",
+        default=True,
+    )
     threads: bpy.props.IntProperty(
         name="CPU Threads",
         description="Threads for the network (onnxruntime) and video processing (OpenCV); 0 uses all cores",
@@ -113,6 +118,7 @@ class WATCH_AddonPreferences(bpy.types.AddonPreferences):
         col.prop(self, "default_camera_motion")
         col.prop(self, "default_foot_lock")
         col.prop(self, "default_pin_feet")
+        col.prop(self, "default_camera_fusion")
         col.prop(self, "threads")
         box = self.layout.box()
         for ok, text in first_run_checks():
@@ -155,3 +161,8 @@ def threads() -> int:
 
 
 CLASSES = (WATCH_AddonPreferences,)
+
+
+def default_camera_fusion() -> bool:
+    prefs = get()
+    return bool(prefs.default_camera_fusion) if prefs else True

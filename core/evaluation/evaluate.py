@@ -43,14 +43,16 @@ class Row(NamedTuple):
     foot_lock: bool = True
     pin_feet: bool = False
     hinge: bool = True
+    fuse: bool = True
     keypoints: str = "detector"
 
 
-_RAW = {"smooth": False, "foot_lock": False, "hinge": False}
+_RAW = {"smooth": False, "foot_lock": False, "hinge": False, "fuse": False}
 ROWS: dict[str, Row] = {
     "WATCH full": Row("full", **_RAW),
-    "WATCH full + smoothing": Row("full", foot_lock=False, hinge=False),
-    "WATCH full + smoothing + hinges + foot lock": Row("full"),
+    "WATCH full + smoothing": Row("full", foot_lock=False, hinge=False, fuse=False),
+    "WATCH full + smoothing + hinges + foot lock": Row("full", fuse=False),
+    "WATCH full + all post-processes (+ camera fusion)": Row("full"),
     "w/o camera translation cue": Row("no_cam_vel", **_RAW),
     "hard decoding": Row("hard", **_RAW),
     "static-camera assumption": Row("static_camera", **_RAW),
@@ -97,15 +99,12 @@ def predicted_joints(dec: Decoded) -> tuple[np.ndarray, np.ndarray]:
 def evaluate_sequence(
     seq: dict[str, np.ndarray],
     runner: WatchRunner,
-    ablation: str,
-    smooth: bool = False,
-    foot_lock: bool = False,
-    hinge: bool = False,
+    row: Row,
 ) -> dict[str, float]:
-    """Metrics of one filmed sequence (film()'s dict) for one ablation and its post-processes."""
+    """Metrics of one filmed sequence (film()'s dict) for one row (its ablation and post-processes)."""
     cond = {n: seq[n] for n in CONDITION_NAMES}
-    dec = run_model(cond, seq["valid"], runner, ablation, foot_lock, default_rest_joints(), smooth=smooth,
-                    hinge=hinge)  # fmt: skip
+    dec = run_model(cond, seq["valid"], runner, row.ablation, row.foot_lock, default_rest_joints(),
+                    smooth=row.smooth, pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse)  # fmt: skip
     jw, jc = predicted_joints(dec)
     cams = (dec.R_cam, dec.cam_t, seq["cam_R"], seq["cam_t"])
     rots = (dec.body_pose, sixd_to_matrix(seq["body_pose"]))
@@ -156,9 +155,7 @@ def evaluate_protocols(
             if seq["valid"].sum() < 10:
                 continue
             for name, r in ROWS.items():
-                per_row[name].append(
-                    evaluate_sequence(seq, runner, r.ablation, r.smooth, r.foot_lock, r.hinge)
-                )
+                per_row[name].append(evaluate_sequence(seq, runner, r))
         table[protocol] = {
             row: {k: _nanmean([m[k] for m in ms]) for k in ms[0]} for row, ms in per_row.items() if ms
         }

@@ -49,7 +49,8 @@ ALL_MOVING = "moving (all four)"
 
 ROWS: dict[str, Row] = {
     "WATCH full": Row("full"),
-    "WATCH full, no post-process": Row("full", smooth=False, foot_lock=False, hinge=False),
+    "WATCH full, no post-process": Row("full", smooth=False, foot_lock=False, hinge=False, fuse=False),
+    "WATCH full, no camera fusion": Row("full", fuse=False),
     "WATCH full, feet pinned": Row("full", pin_feet=True),
     "w/o camera translation cue": Row("no_cam_vel"),
     "hard decoding": Row("hard"),
@@ -119,7 +120,7 @@ def with_truth_keypoints(obs: dict[str, np.ndarray], truth: Result) -> dict[str,
 
 def predicted_result(obs: dict[str, np.ndarray], runner: WatchRunner, row: Row) -> Result:
     kwargs = predict(obs, runner, foot_lock=row.foot_lock, ablation=row.ablation, smooth=row.smooth,
-                     pin_feet=row.pin_feet, hinge=row.hinge)  # fmt: skip
+                     pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse)  # fmt: skip
     return result_from_world(**kwargs, source="benchmark")
 
 
@@ -144,7 +145,7 @@ def simulated_row(truth: Result, runner: WatchRunner, seed: int) -> dict[str, fl
     motion, track, intr = truth_at_net_rate(truth)
     seq = film_motion(motion, track, intr, np.random.default_rng(seed), SimConfig())
     # the simulation's 'valid' is the truth's (>= 4 keypoints in view, pelvis 0.5 m ahead), on the same projection
-    return evaluate_sequence(seq, runner, "full", smooth=True, foot_lock=True, hinge=True)
+    return evaluate_sequence(seq, runner, ROWS["WATCH full"])
 
 
 def simulated_detector(truth: Result, seed: int) -> dict[str, np.ndarray]:

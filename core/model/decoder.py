@@ -17,9 +17,10 @@ import numpy as np
 from ..cliff import weak_cam_to_translation
 from ..geometry import sixd_to_matrix
 from ..heading import camera_orientation, integrate_velocity
-from .foot_lock import lock_feet
+from . import foot_lock as feet
 from .limb_hinges import hinge_limbs
 from .output_layout import OUTPUT_SIZE, split_outputs
+from .trajectory_fusion import fuse_trajectories
 
 
 @dataclass
@@ -74,6 +75,8 @@ def decode(
     rest_joints: np.ndarray | None = None,
     pin_feet: bool = False,
     hinge: bool = False,
+    fuse: bool = False,
+    cam_vel: np.ndarray | None = None,
 ) -> Decoded:
     """Raw outputs (T, OUTPUT_SIZE) + conditions -> :class:`Decoded`.
 
@@ -84,9 +87,13 @@ def decode(
     v_h; otherwise eq. 7 integrates v_h from the first valid frame a, where the pelvis is put
     through the camera (``p_a = cam_t_a + R_cam_a transl_c_a``; a = 0 gives the paper's
     ``p0 = R_cam_0 transl_c_0``). Frames without a person hold the nearest valid transl_c.
-    ``hinge`` turns knees and elbows about their flexion axes only (core.model.limb_hinges), then
-    ``foot_lock`` runs core.model.foot_lock (the pelvis lock; with ``pin_feet`` the leg IK too), both
-    on the skeleton ``rest_joints`` (22, 3) in S at unit scale, scaled by the predicted body scale.
+    The post-processes, in this order: ``hinge`` turns knees and elbows about their flexion axes
+    only (core.model.limb_hinges); ``foot_lock`` takes the contact joints' slide out of the pelvis
+    steps (core.model.foot_lock.lock_pelvis); ``fuse`` solves the pelvis and camera trajectories
+    together with the camera-space pelvis (core.model.trajectory_fusion; not with ``hard``, which
+    is that observation alone); ``pin_feet`` (with foot_lock) bends the legs onto the planted feet's
+    anchors. hinge and foot_lock need the skeleton ``rest_joints`` (22, 3) in S at unit scale
+    (scaled here by the predicted body scale).
     """
     outputs = np.asarray(outputs, dtype=np.float64)
     if outputs.ndim != 2 or outputs.shape[1] != OUTPUT_SIZE:
@@ -114,16 +121,18 @@ def decode(
     contact = np.clip(o["contact"], 0.0, 1.0)
     scale = window_body_scale(o["body_scale"][:, 0], valid)
     dec = Decoded(body_pose, R_hc, transl_c, R_cam, R_hw, pelvis_w, cam_t, contact, scale)
-    if not (hinge or foot_lock):
-        return dec
-    if rest_joints is None:
+    if (hinge or foot_lock) and rest_joints is None:
         raise ValueError("hinge and foot_lock need rest_joints (22, 3)")
-    rest = np.asarray(rest_joints)[:22] * scale
+    rest = None if rest_joints is None else np.asarray(rest_joints)[:22] * scale
     if hinge:
         dec.body_pose = hinge_limbs(dec.local_rot, rest)[:, 1:]
     if foot_lock:
-        local, dec.pelvis_w = lock_feet(dec.local_rot, dec.pelvis_w, contact, rest, pin=pin_feet)
-        dec.body_pose = local[:, 1:]
+        dec.pelvis_w = feet.lock_pelvis(dec.local_rot, dec.pelvis_w, contact, rest)
+    if fuse and not hard:
+        dec.pelvis_w, dec.cam_t = fuse_trajectories(dec.pelvis_w, dec.cam_t, R_cam, transl_c, valid, contact,
+                                                     cam_vel)  # fmt: skip
+    if foot_lock and pin_feet:
+        dec.body_pose = feet.pin_feet(dec.local_rot, dec.pelvis_w, contact, rest)[:, 1:]
     return dec
 
 

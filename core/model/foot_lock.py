@@ -13,7 +13,7 @@ Two steps, both on the decoded 30 Hz motion:
    from the predicted pose (on the rendered benchmark foot sliding 14 -> 6 mm, PA-MPJPE +15 mm;
    docs/BENCHMARK.md). So step 1 is the add-on's default and step 2 an option ("pin feet").
 
-``lock_feet`` runs them; the pipeline, the evaluation and the decoder all call it.
+core.model.decoder runs them (with core.model.trajectory_fusion between the two).
 """
 
 from __future__ import annotations
@@ -208,22 +208,3 @@ def pin_feet(
         local[on, knee] = np.swapaxes(g_hip, -1, -2) @ g_knee
         local[on, ankle] = np.swapaxes(g_knee, -1, -2) @ foot_rot[on]
     return local
-
-
-def lock_feet(
-    local_rot: np.ndarray,
-    pelvis_w: np.ndarray,
-    contact: np.ndarray,
-    rest_joints: np.ndarray,
-    pin: bool = False,
-    threshold: float = CONTACT_THRESHOLD,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(local_rot (T, 22, 3, 3), pelvis_w (T, 3)) -> the locked (local_rot, pelvis_w): the pelvis
-    lock, and with ``pin`` the feet pinned by the leg IK too.
-
-    contact (T, 6) P(static) of CONTACT_JOINTS; rest_joints (22, 3) in S, scaled to the body.
-    """
-    pelvis = lock_pelvis(local_rot, pelvis_w, contact, rest_joints, threshold)
-    if not pin:
-        return np.asarray(local_rot, dtype=np.float64), pelvis
-    return pin_feet(local_rot, pelvis, contact, rest_joints, threshold), pelvis

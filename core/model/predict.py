@@ -45,12 +45,17 @@ def run_model(
     smooth: bool = False,
     pin_feet: bool = False,
     hinge: bool = False,
+    fuse: bool = False,
+    parallax_measured: bool = True,
 ) -> Decoded:
     """30 Hz conditions -> decoded 30 Hz motion (network + analytical decoder).
 
     smooth: the raw outputs smoothed over time first (core.model.smoothing: Hampel, then Gaussian);
     hinge (with rest_joints): knees and elbows as hinges (core.model.limb_hinges) after decoding;
-    foot_lock (with rest_joints) and pin_feet: core.model.foot_lock after that.
+    foot_lock (with rest_joints): core.model.foot_lock's pelvis lock after that; fuse: the pelvis and
+    camera trajectories solved with the camera-space pelvis (core.model.trajectory_fusion; with
+    parallax_measured, frames without the translation cue count as frames without parallax);
+    pin_feet (with foot_lock): the legs bent onto the planted feet last.
     """
     c = apply_ablation(conditions, ablation)
     raw = runner(c, valid, progress=progress, cancel=cancel)
@@ -66,7 +71,22 @@ def run_model(
         rest_joints=rest_joints,
         pin_feet=pin_feet,
         hinge=hinge,
+        fuse=fuse,
+        cam_vel=c["cam_vel"] if parallax_measured else None,
     )
+
+
+def parallax_measured(obs: Any) -> bool:
+    """Whether a missing translation cue in these observations means the camera showed no parallax:
+    yes for the front end's estimate and a static camera, no for a gyro (it measures no
+    translation) or a scene camera without positions."""
+    cam = get_field(obs, "camera", default=None)
+    source = getattr(cam, "source", "estimate")
+    if source == "gyro_csv":
+        return False
+    if source == "camera_track":
+        return bool(np.any(cam.trans_valid))
+    return True
 
 
 def predict(
@@ -79,12 +99,14 @@ def predict(
     smooth: bool = True,
     pin_feet: bool = False,
     hinge: bool = True,
+    fuse: bool = True,
 ) -> dict[str, Any]:
     """Observations (see core.model.conditions) -> keyword arguments of result_from_world (no source).
 
-    smooth, hinge and foot_lock are the post-processes (temporal smoothing; knees and elbows bent
-    about their flexion axes only; the pelvis lock on contacts); pin_feet (with foot_lock) also
-    bends the legs so that planted feet stay still.
+    smooth, hinge, foot_lock and fuse are the post-processes (temporal smoothing; knees and elbows
+    bent about their flexion axes only; the pelvis lock on contacts; the trajectories fused with
+    the camera-space pelvis); pin_feet (with foot_lock) also bends the legs so that planted feet
+    stay still.
     """
     from ..default_body import default_rest_joints
 
@@ -92,7 +114,8 @@ def predict(
     cond, valid, info = observations_to_conditions(obs)
     rest = default_rest_joints()
     dec = run_model(cond, valid, runner, ablation, foot_lock, rest[:22], scaled(progress, 0.0, 0.9), cancel,
-                    smooth=smooth, pin_feet=pin_feet, hinge=hinge)  # fmt: skip
+                    smooth=smooth, pin_feet=pin_feet, hinge=hinge, fuse=fuse,
+                    parallax_measured=parallax_measured(obs))  # fmt: skip
     rest_scaled = rest * dec.body_scale
     T, fps = info["T"], info["fps"]
     nat = decoded_to_native(dec, fps, T, info["frame_times"])

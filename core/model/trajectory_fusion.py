@@ -1,0 +1,145 @@
+"""Camera fusion: the body's and the camera's world trajectories solved together with what the
+picture says about the body's place in the camera.
+
+Soft decoding (paper eq. 7) integrates the predicted body-frame velocity v_h, so the pelvis drifts:
+on the rendered benchmark the direction of v_h is the largest part of the world error
+(docs/MODEL_CARD.md, "Where the world error is"). Yet every frame with a person also observes the
+pelvis in the camera, ``transl_c`` (from the box, paper eq. 5), and that observation does not
+drift: across the picture it is good to a few centimetres, along the ray it is poor (the weak
+camera's depth is off by the focal length guess and the body scale). Hard decoding puts the
+pelvis exactly there (``cam_t + R_cam transl_c``) and pays with jitter and with the drift of
+``cam_t``; this module weighs the three sources instead, as one linear least-squares problem over
+the pelvis p_t and the camera centre c_t, (T, 3) each:
+
+- pelvis steps ``p_{t+1} - p_t`` = the decoded steps (after the pelvis lock), with a standard
+  deviation of ``PELVIS_STEP`` metres plus ``PELVIS_STEP_SHARE`` of the step (a fast body's v_h is
+  wrong by more), tightened to ``PELVIS_STEP_PLANTED`` while a foot is planted (the pelvis lock
+  made those steps kinematic);
+- camera steps ``c_{t+1} - c_t`` = the decoded camera steps, ``CAMERA_STEP`` metres plus
+  ``CAMERA_STEP_SHARE`` of the step, so a moving camera is free to take the correction; where the
+  front end measured parallax on under ``STILL_SHARE`` of the frames within ``STILL_WINDOW`` and
+  the network's camera is slower than ``STILL_SPEED``, the step is 0 to within ``CAMERA_STILL`` (a tripod or a pan: the camera
+  stands, and the camera-space pelvis then fixes the body's place in W);
+- for each frame with a person: ``R_cam_t^T (p_t - c_t)`` = ``transl_c_t``, with ``LATERAL`` and
+  ``DEPTH`` times the depth as the deviations across and along the ray;
+- ``c_0`` held where it is (the Result's camera starts at the origin).
+
+So the person stays on the video plate behind the camera in the Blender scene, which soft decoding
+alone does not give. Chosen on the training-subject renders (docs/BENCHMARK.md, "Camera fusion").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .foot_lock import contact_weights
+
+PELVIS_STEP = 0.02  # m per 30 Hz frame
+PELVIS_STEP_SHARE = 0.5
+PELVIS_STEP_PLANTED = 0.003  # m per frame, while a foot is planted (weight 1)
+CAMERA_STEP = 0.003  # m per frame
+CAMERA_STEP_SHARE = 2.0
+CAMERA_STILL = 0.002  # m per frame: a camera without parallax nearby, and slow by the network
+STILL_WINDOW = 150  # frames each side over which the share of frames with a translation cue is taken
+STILL_SHARE = 0.03  # below this share the camera has no parallax there
+STILL_SPEED = 1.0 / 30.0  # m per frame: above this the network's camera counts as moving anyway
+LATERAL = 0.04  # x depth: the camera-space pelvis across the ray
+DEPTH = 0.3  # x depth: along the ray
+_ANCHOR = 1e-4  # m: c_0
+_MIN_DEPTH = 0.5  # m
+
+
+def window_share(x: np.ndarray, half: int) -> np.ndarray:
+    """Share (T,) of True in x (T,) bool over the frames within ``half`` of each frame."""
+    c = np.concatenate([[0.0], np.cumsum(np.asarray(x, dtype=np.float64))])
+    i = np.arange(len(x))
+    lo, hi = np.maximum(i - half, 0), np.minimum(i + half + 1, len(x))
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def solve_block_tridiagonal(D: np.ndarray, B: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """x (T, n) with H x = g for the symmetric block-tridiagonal H of diagonal blocks D (T, n, n)
+    and blocks B (T-1, n, n) at (t, t+1) (so B^T at (t+1, t)): block elimination forward, then
+    back substitution, O(T) (numpy has no banded solver, and the add-on ships without scipy)."""
+    T = len(D)
+    S = np.empty_like(D)
+    y = np.empty_like(g)
+    S[0], y[0] = D[0], g[0]
+    for k in range(1, T):
+        L = np.linalg.solve(S[k - 1], B[k - 1]).T  # B^T S^-1 (S symmetric)
+        S[k] = D[k] - L @ B[k - 1]
+        y[k] = g[k] - L @ y[k - 1]
+    x = np.empty_like(g)
+    x[-1] = np.linalg.solve(S[-1], y[-1])
+    for k in range(T - 2, -1, -1):
+        x[k] = np.linalg.solve(S[k], y[k] - B[k] @ x[k + 1])
+    return x
+
+
+def fuse_trajectories(
+    pelvis_w: np.ndarray,
+    cam_t: np.ndarray,
+    R_cam: np.ndarray,
+    transl_c: np.ndarray,
+    valid: np.ndarray | None = None,
+    contact: np.ndarray | None = None,
+    cue: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(pelvis_w (T, 3), cam_t (T, 3)) solved together with the camera-space pelvis (module doc).
+
+    R_cam (T, 3, 3) camera-to-world, transl_c (T, 3) the pelvis in C, valid (T,) frames with a
+    person (None: all), contact (T, 6) P(static) (None: no foot counted as planted), cue (T, 4)
+    the translation cue fed to the network (unit direction in C, validity) where a frame without
+    it means no parallax (None: the translation was not measured, no camera is held). Fewer than
+    two frames with a person: the input is returned unchanged.
+    """
+    p = np.asarray(pelvis_w, dtype=np.float64)
+    c = np.asarray(cam_t, dtype=np.float64)
+    T = len(p)
+    seen = np.ones(T, bool) if valid is None else np.asarray(valid, bool).reshape(T)
+    if T < 2 or seen.sum() < 2:
+        return p.copy(), c.copy()
+    dp, dc = np.diff(p, axis=0), np.diff(c, axis=0)
+    sig_p = PELVIS_STEP + PELVIS_STEP_SHARE * np.linalg.norm(dp, axis=-1)
+    if contact is not None:
+        planted = contact_weights(np.minimum(contact[:-1], contact[1:])).max(-1)
+        sig_p = sig_p * (1.0 - planted) + PELVIS_STEP_PLANTED * planted
+    speed_c = np.linalg.norm(dc, axis=-1)
+    sig_c = CAMERA_STEP + CAMERA_STEP_SHARE * speed_c
+    if cue is not None:
+        # (almost) no parallax for seconds and slow by the network: the camera is taken to stand (its
+        # predicted drift there is 0.05-0.25 m/s on the static renders, which would pull the pelvis)
+        no_parallax = window_share(np.asarray(cue)[:, 3] > 0.5, STILL_WINDOW) < STILL_SHARE
+        still = no_parallax[:-1] & no_parallax[1:] & (speed_c < STILL_SPEED)
+        dc = np.where(still[:, None], 0.0, dc)
+        sig_c = np.where(still, CAMERA_STILL, sig_c)
+    # normal equations of the rows above, block tridiagonal in time over x_t = (p_t, c_t)
+    D = np.zeros((T, 6, 6))
+    B = np.zeros((T - 1, 6, 6))
+    g = np.zeros((T, 6))
+    eye = np.eye(3)
+    for part, steps, sigma in ((slice(0, 3), dp, sig_p), (slice(3, 6), dc, sig_c)):
+        wt = 1.0 / sigma**2  # (T-1,)
+        D[:-1, part, part] += wt[:, None, None] * eye
+        D[1:, part, part] += wt[:, None, None] * eye
+        B[:, part, part] = -wt[:, None, None] * eye
+        g[:-1, part] -= wt[:, None] * steps
+        g[1:, part] += wt[:, None] * steps
+    D[0, 3:, 3:] += eye / _ANCHOR**2
+    g[0, 3:] += c[0] / _ANCHOR**2
+    # camera-space rows M_t (p_t - c_t) = W_t transl_c_t, M_t = W_t R_cam_t^T, W_t per axis
+    t = np.flatnonzero(seen)
+    tc = np.asarray(transl_c, dtype=np.float64)[t]
+    z = np.maximum(tc[:, 2], _MIN_DEPTH)
+    w = 1.0 / (z[:, None] * np.array([LATERAL, LATERAL, DEPTH]))  # (N, 3)
+    M = w[:, :, None] * np.swapaxes(np.asarray(R_cam, dtype=np.float64)[t], 1, 2)
+    MtM = np.swapaxes(M, 1, 2) @ M
+    Mty = np.einsum("nai,na->ni", M, w * tc)
+    D[t, :3, :3] += MtM
+    D[t, 3:, 3:] += MtM
+    D[t, :3, 3:] -= MtM
+    D[t, 3:, :3] -= MtM
+    g[t, :3] += Mty
+    g[t, 3:] -= Mty
+    x = solve_block_tridiagonal(D, B, g)
+    return x[:, :3], x[:, 3:]
