@@ -68,7 +68,9 @@ def main(argv: list[str] | None = None) -> int:
         row = rendered.ROWS["WATCH full" if change is not None else "WATCH full, no camera fusion"]
         per: dict[bool, list[dict[str, float]]] = {True: [], False: []}
         for protocol, truth, obs in clips:
-            per[protocol == "static"].append(rendered.score_results(rendered.predicted_result(obs, runner, row), truth))
+            per[protocol == "static"].append(
+                rendered.score_results(rendered.predicted_result(obs, runner, row), truth)
+            )
         cells = [f"{np.nanmean([m[k] for m in per[True]]):.1f} / {np.nanmean([m[k] for m in per[False]]):.1f}"
                  for k in METRICS]  # fmt: skip
         print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
