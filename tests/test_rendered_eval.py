@@ -200,3 +200,25 @@ def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets
     assert make_sampler(data, "val")(np.random.default_rng(0))["focal_px"][0] != pytest.approx(guessed)
     with pytest.raises(ValueError, match="fraction"):
         make_sampler({**data, "detector": {"dirs": [str(small_benchmark)], "fraction": 2.0}}, "train")
+
+
+def test_camera_fusion_holds_a_tripod_camera_and_keeps_the_body_on_the_picture(small_benchmark) -> None:
+    from core.evaluation import rendered
+    from core.model.onnx_runner import WatchRunner
+
+    clip = rendered.load_index(str(small_benchmark))[0]
+    assert clip["protocol"] == "static"
+    obs, _ = rendered.observe_clip(str(small_benchmark), clip)
+    runner = WatchRunner()
+    fused = rendered.predicted_result(obs, runner, rendered.ROWS["WATCH full"])
+    soft = rendered.predicted_result(obs, runner, rendered.ROWS["WATCH full, no camera fusion"])
+
+    def drift(r) -> float:
+        return float(np.linalg.norm(r.cam_t - r.cam_t[:1], axis=-1).max())
+
+    def off_picture(r) -> float:  # the pelvis in C against the camera-space pelvis, across the ray
+        in_c = np.einsum("tji,tj->ti", r.cam_R, r.pelvis_w - r.cam_t)
+        return float(np.linalg.norm((in_c - r.transl_c)[:, :2], axis=-1).mean())
+
+    assert drift(fused) < 0.01 < drift(soft)  # the network's camera creeps; the fused one stands
+    assert off_picture(fused) < 0.5 * off_picture(soft)  # 9 cm against 33 cm on this clip
