@@ -23,6 +23,7 @@ from core.model.decoder import decode  # noqa: E402
 from core.model.model_file import DEFAULT_MODEL  # noqa: E402
 from core.model.onnx_runner import WatchRunner  # noqa: E402
 from core.model.output_layout import CONDITION_NAMES  # noqa: E402
+from core.model.trajectory_fusion import fuse_trajectories  # noqa: E402
 from core.window_spec import CONDITIONS  # noqa: E402
 
 
@@ -61,21 +62,27 @@ def main() -> int:
     cond["cam_angvel"] = np.tile(np.float32([1, 0, 0, 0, 1, 0]), (T, 1))
     valid = np.ones(T, bool)
     runner(cond, valid)  # warm-up
-    net_t, dec_t = [], []
+    net_t, dec_t, fuse_t = [], [], []
     for _ in range(args.repeat):
         t0 = time.perf_counter()
         raw = runner(cond, valid)
         t1 = time.perf_counter()
-        decode(raw, cond["cam_angvel"], cond["bbox"], valid)
+        dec = decode(raw, cond["cam_angvel"], cond["bbox"], valid)
         t2 = time.perf_counter()
+        fuse_trajectories(
+            dec.pelvis_w, dec.cam_t, dec.R_cam, dec.transl_c, valid, dec.contact, cond["cam_vel"]
+        )
+        t3 = time.perf_counter()
         net_t.append(t1 - t0)
         dec_t.append(t2 - t1)
-    n, d = min(net_t), min(dec_t)
+        fuse_t.append(t3 - t2)
+    n, d, f = min(net_t), min(dec_t), min(fuse_t)
     size = path.stat().st_size / 1e6
     print(f"model: {path} ({kind}, {size:.1f} MB), threads={args.threads or 'all'}, frames={T}")
     print(f"network (windows 120/30, onnxruntime CPU): {T / n:10.0f} frames/s")
     print(f"decoder (numpy):                           {T / d:10.0f} frames/s")
     print(f"network + decoder:                         {T / (n + d):10.0f} frames/s")
+    print(f"camera fusion (core.model.trajectory_fusion): {T / f:7.0f} frames/s")
     return 0
 
 
