@@ -178,9 +178,9 @@ def import_video(
 
     options: ImportOptions fields (frame_start, frame_end, focal_px, fov_deg, camera_motion,
     gyro_csv, mesh, smplx_model_path, foot_lock, pin_feet, camera_fusion, collection_name ...).
-    save_result: also write the Result .npz there. result: use this Result .npz instead of running the pipeline (the video is
-    then only the background). out / render / export_bvh / export_fbx / empty_scene: as in
-    :func:`import_result`.
+    save_result: also write the Result .npz there. result: use this Result .npz instead of running
+    the pipeline (the video is then only the background). out / render / export_bvh / export_fbx /
+    empty_scene: as in :func:`import_result`.
     ``threads`` defaults to the add-on preferences' CPU threads.
     """
     path = os.fspath(path)

@@ -5,11 +5,12 @@ twist a thigh 50 deg about its own axis and bend the knee sideways to make up fo
 hip, knee and ankle in the right places but turns a skinned knee and a retargeted rig's leg
 (docs/MODEL_CARD.md, LocalRot). The training motion never does that: every knee turns about its
 local X, the left elbow about -Y and the right one about +Y (axes about 4 deg off on average on
-the training clips). :func:`hinge_limbs` keeps the predicted parent, hinge and end positions and the end's W
-orientation and re-solves the limb so that its hinge has only the flexion turn: the hinge angle
-reproduces the predicted angle between the two bones, and the parent's rotation is the one that
-points both bones where the prediction has them; a foot keeps its predicted W orientation. A nearly straight limb has no plane to point
-into: there parent and hinge keep their predicted turns (blended over ``STRAIGHT_DEG`` ..
+the training clips). :func:`hinge_limbs` keeps the predicted parent, hinge and end positions and
+the end's W orientation and re-solves the limb so that its hinge has only the flexion turn: the
+hinge angle reproduces the predicted angle between the two bones, and the parent's rotation is the
+one that points both bones where the prediction has them; a foot keeps its predicted W
+orientation. A nearly straight limb has no plane to point into: there parent and hinge keep their
+predicted turns (blended over ``STRAIGHT_DEG`` ..
 ``BENT_DEG``, so that nothing jumps and the joints stay where they were).
 
 Pure numpy; rotations (T, 22, 3, 3) local, joint 0 = body-to-W.

@@ -18,8 +18,9 @@ the pelvis p_t and the camera centre c_t, (T, 3) each:
 - camera steps ``c_{t+1} - c_t`` = the decoded camera steps, ``CAMERA_STEP`` metres plus
   ``CAMERA_STEP_SHARE`` of the step, so a moving camera is free to take the correction; where the
   front end measured parallax on under ``STILL_SHARE`` of the frames within ``STILL_WINDOW`` and
-  the network's camera is slower than ``STILL_SPEED``, the step is 0 to within ``CAMERA_STILL`` (a tripod or a pan: the camera
-  stands, and the camera-space pelvis then fixes the body's place in W);
+  the network's camera is slower than ``STILL_SPEED``, the step is 0 to within ``CAMERA_STILL``
+  (a tripod or a pan: the camera stands, and the camera-space pelvis then fixes the body's place
+  in W);
 - for each frame with a person: ``R_cam_t^T (p_t - c_t)`` = ``transl_c_t``, with ``LATERAL`` and
   ``DEPTH`` times the depth as the deviations across and along the ray;
 - ``c_0`` held where it is (the Result's camera starts at the origin).
