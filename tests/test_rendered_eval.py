@@ -131,7 +131,8 @@ def test_the_noise_fit_moves_the_simulation_towards_the_measured_residuals() -> 
     from core.training.simulation.synthetic import synthetic_clips
 
     sim = [{"kp_error_over_box": [0.01] * 21, "swap_frames": 0.004, "missing_in_view": 0.03}] * 3
-    real = [{"kp_error_over_box": [0.02] * 10 + [0.01] * 11, "swap_frames": 0.06, "missing_in_view": 0.0}] * 3
+    real = [{"kp_error_over_box": [0.02] * 10 + [0.01] * 11, "swap_frames": 0.06, "missing_in_view": 0.0,
+             "kp_autocorr5": 0.5}] * 3  # fmt: skip
     out = fit_noise(real, sim, SimConfig())
     factor = np.array(out["kp_noise_factor"])
     assert np.allclose(factor[:10], np.minimum(2 * KP_NOISE_FACTOR[:10], 6.0), atol=1e-3)
@@ -139,6 +140,7 @@ def test_the_noise_fit_moves_the_simulation_towards_the_measured_residuals() -> 
     # 15x the swapped frames: longer spans, and p_swap so that p x mean span grows 15x (capped at 1)
     assert out["swap_len"] == [1, 30] and 0.5 < out["p_swap"] <= 1.0
     assert out["kp_dropout"] == [0.0, 0.0]
+    assert out["kp_noise_frames"] == pytest.approx(-5 / np.log(0.5), abs=0.05)  # errors last ~7 frames
     cfg = SimConfig(**out)  # the overrides are a valid configuration the simulation runs with
     w = sample_window(synthetic_clips(np.random.default_rng(0), 2, 120), np.random.default_rng(1), 60, cfg)
     assert np.isfinite(w["kp2d"]).all()
@@ -148,6 +150,41 @@ def test_the_noise_fit_moves_the_simulation_towards_the_measured_residuals() -> 
     assert tomllib.loads(text)["data"]["simulation"]["swap_len"] == [1, 30]
     with pytest.raises(ValueError):
         fit_noise([], sim)
+
+
+def test_the_lm3d_noise_fit_recovers_the_noise_the_simulation_was_given() -> None:
+    from core.evaluation.rendered import lm3d_residuals, truth_landmarks
+    from core.training.simulation import SimConfig
+    from core.training.simulation.noise_fit import fit_lm3d_noise
+    from core.training.simulation.observations import lm3d_cue
+
+    truth, _ = _truth(150)
+    rel = truth_landmarks(truth)
+    np.testing.assert_allclose(rel[:, 11:13].mean(axis=1), 0.0, atol=1e-12)
+    factor = np.ones(21)
+    factor[9:11] = 3.0  # noisy wrists
+    given = SimConfig(p_lm3d_missing=0.0, lm3d_gap_rate=0.0, lm3d_noise=(0.03, 0.03), lm3d_kp_factor=tuple(factor),
+                      lm3d_smooth=3.0, lm3d_scale_std=0.08, lm3d_rot_deg=6.0, lm3d_wander_deg=7.0)  # fmt: skip
+    T, eye = len(rel), np.broadcast_to(np.eye(3), (len(rel), 3, 3))
+    rows = []
+    for seed in range(40):
+        lm = lm3d_cue(rel, np.zeros((T, 3)), eye, np.ones(T, bool), np.random.default_rng(seed), given)
+        rows.append(lm3d_residuals(lm[:, :-1].reshape(T, 21, 3), lm[:, -1] > 0, truth))
+    fit = fit_lm3d_noise(rows)
+    # the similarity fit absorbs part of each frame's noise, so the fitted level reads a little low
+    assert 0.022 < np.mean(fit["lm3d_noise"]) < 0.032
+    assert (
+        2.4 < np.mean(fit["lm3d_kp_factor"][9:11]) < 3.4 and abs(np.median(fit["lm3d_kp_factor"]) - 1) < 0.1
+    )
+    assert 2.0 < fit["lm3d_smooth"] < 4.0
+    # a 150-frame wander does not average out of the clip's median rotation: that one reads high
+    assert 4.5 < fit["lm3d_rot_deg"] < 9.5 and 5.0 < fit["lm3d_wander_deg"] < 9.0
+    assert 0.05 < fit["lm3d_scale_std"] < 0.11
+    # exact landmarks leave no residual
+    exact = lm3d_residuals(rel, np.ones(T, bool), truth)
+    assert exact["lm3d_rot_deg"] < 1e-6 and exact["lm3d_kp_rms"].max() < 1e-9
+    with pytest.raises(ValueError):
+        fit_lm3d_noise([lm3d_residuals(rel, np.zeros(T, bool), truth)])
 
 
 def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets(small_benchmark) -> None:

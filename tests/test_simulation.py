@@ -311,7 +311,7 @@ def test_camera_cues(walk):
     v = moving["v_cam"]
     np.testing.assert_allclose(moving["cam_vel"][flag, :3], (v / np.linalg.norm(v, axis=-1, keepdims=True))[flag],
                                atol=1e-9)  # fmt: skip
-    # lm3d: body-relative keypoints in C
+    # lm3d: body-relative keypoints in C, centred on the hips' midpoint as the front end's are
     lm = moving["lm3d"]
     ok = lm[:, -1] > 0
     assert ok[moving["valid"]].all()
@@ -319,6 +319,7 @@ def test_camera_cues(walk):
     g, pos = forward_kinematics(local, moving["rest_joints"], moving["pelvis_w"])
     kp = keypoints_3d(g, pos, float(moving["body_scale"][0, 0]))
     rel = np.einsum("tji,tkj->tki", moving["cam_R"], kp - moving["pelvis_w"][:, None])
+    rel -= rel[:, 11:13].mean(axis=1, keepdims=True)
     np.testing.assert_allclose(lm[ok, :-1], rel[ok].reshape(-1, 63), atol=1e-9)
     # whole windows without lm3d or VO happen by default
     pool = ClipPool([walk])
@@ -393,3 +394,28 @@ def test_keypoints_follow_the_posed_skeleton():
     for k, j in KP_ON_JOINT.items():
         np.testing.assert_allclose(kp[:, k], pos[:, j], atol=1e-12)
     assert np.all(np.linalg.norm(kp[:, 0] - pos[:, 15], axis=-1) < 0.25)  # the nose is near the head
+
+
+def test_correlated_keypoint_noise_lasts_as_long_as_configured():
+    from core.training.simulation.cameras import Intrinsics, ar1_noise
+    from core.training.simulation.observations import detect_keypoints
+
+    x = ar1_noise(np.random.default_rng(0), (20000, 4), 6.0)
+    ac5 = np.mean([np.corrcoef(x[:-5, i], x[5:, i])[0, 1] for i in range(4)])
+    assert abs(x.std() - 1.0) < 0.05 and abs(ac5 - np.exp(-5 / 6)) < 0.05
+    assert np.array_equal(
+        ar1_noise(np.random.default_rng(1), (5, 2), 0.0), np.random.default_rng(1).standard_normal((5, 2))
+    )
+    # the detector's error: 0.64 exp(-25 / 16) = 0.14 correlated 5 frames apart by default, exp(-5 / 6) with 6
+    T, intr = 3000, Intrinsics(1000.0, 1280, 720)
+    uv = np.tile(np.linspace([500.0, 200.0], [700.0, 600.0], 21)[None], (T, 1, 1))
+    box = np.tile([600.0, 400.0, 400.0], (T, 1))
+    seen = np.ones((T, 21), bool)
+    quiet = dict(p_outlier=0.0, kp_dropout=(0.0, 0.0), occlusion_rate=0.0, p_swap=0.0, p_frame_miss=0.0)
+    corr = []
+    for frames in (0.0, 6.0):
+        cfg = SimConfig(kp_noise_frames=frames, **quiet)
+        kp, _ = detect_keypoints(uv, seen, box, intr, np.random.default_rng(2), cfg)
+        e = (kp[..., :2] - uv).reshape(T, -1)
+        corr.append(np.mean([np.corrcoef(e[:-5, i], e[5:, i])[0, 1] for i in range(e.shape[1])]))
+    assert corr[0] < 0.2 and abs(corr[1] - np.exp(-5 / 6)) < 0.08

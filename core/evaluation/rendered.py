@@ -148,22 +148,28 @@ def simulated_row(truth: Result, runner: WatchRunner, seed: int) -> dict[str, fl
     return evaluate_sequence(seq, runner, ROWS["WATCH full"])
 
 
-def simulated_detector(truth: Result, seed: int) -> dict[str, np.ndarray]:
-    """The training simulation's detector and gyro on the truth's own keypoints and camera: an
-    observations dict in the real front end's terms, for :func:`detector_residuals`."""
+def simulated_detector(truth: Result, seed: int, cfg: Any = None) -> dict[str, np.ndarray]:
+    """The training simulation's detector, 3D landmarks and gyro (SimConfig ``cfg``, default the
+    defaults) on the truth's own keypoints and camera: an observations dict in the real front end's
+    terms, for :func:`detector_residuals`."""
     from ..training.simulation.cameras import Intrinsics
     from ..training.simulation.config import SimConfig
-    from ..training.simulation.observations import detect_keypoints, gyro_angvel, true_boxes
+    from ..training.simulation.observations import detect_keypoints, gyro_angvel, lm3d_cue, true_boxes
 
+    cfg = cfg or SimConfig()
     rng = np.random.default_rng([seed, 7])
     size = np.asarray(truth.image_size).astype(int)
     intr = Intrinsics(float(truth.focal_px), int(size[0]), int(size[1]))
     gt = np.asarray(truth.kp2d, float)
     seen = gt[..., 2] > 0
     box, ok = true_boxes(gt[..., :2], seen)
-    kp, _ = detect_keypoints(gt[..., :2], seen, box, intr, rng, SimConfig())
+    kp, _ = detect_keypoints(gt[..., :2], seen, box, intr, rng, cfg)
+    rel = truth_landmarks(truth)
+    lm = lm3d_cue(rel, np.zeros((len(rel), 3)), np.broadcast_to(np.eye(3), (len(rel), 3, 3)),
+                  ok, rng, cfg.replace(p_lm3d_missing=0.0))  # fmt: skip
     return {"kp2d": kp, "box": box, "person_valid": ok & np.asarray(truth.valid, bool),
-            "cam_dR": gyro_angvel(np.asarray(truth.cam_R, float), rng, SimConfig())}  # fmt: skip
+            "lm3d": lm[:, :-1].reshape(rel.shape), "lm3d_valid": lm[:, -1] > 0,
+            "cam_dR": gyro_angvel(np.asarray(truth.cam_R, float), rng, cfg)}  # fmt: skip
 
 
 def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, np.ndarray | float]:
@@ -172,7 +178,9 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     -> per-keypoint pixel error over the box size (median, (21,)), the share of keypoints in the
     picture reported missing (conf 0), the share of frames with a left/right swap (either the arms'
     or the legs' pairs fit the truth better swapped), the confidence's rank correlation with the
-    error, and the camera's per-frame rotation error in degrees (median), against the truth.
+    error, the error's autocorrelation 5 frames apart (median over keypoints and axes), and the
+    camera's per-frame rotation error in degrees (median), against the truth; and
+    the 3D landmarks' residuals (:func:`lm3d_residuals`).
     """
     from ..geometry import rotation_angle
     from ..training.simulation.observations import SWAP_PAIRS
@@ -198,13 +206,77 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     R = np.asarray(truth.cam_R, float)
     dR_true = np.swapaxes(R[:-1], -1, -2) @ R[1:]
     cam_err = np.degrees(rotation_angle(np.swapaxes(np.asarray(obs["cam_dR"], float)[:-1], -1, -2) @ dR_true))
+    # how long an error lasts: residuals (less each keypoint's mean, gross ones left out) 5 frames apart
+    d = np.where(found[..., None], (kp[..., :2] - gt[..., :2]) / size[:, None, None], np.nan)
+    d = d - np.nanmean(d, axis=0)
+    d = np.where(np.abs(d) < 0.1, d, np.nan)
+    pair = np.isfinite(d[:-5]) & np.isfinite(d[5:])
+    num = np.where(pair, d[:-5] * d[5:], 0.0).sum(0)
+    den = np.sqrt(np.where(pair, d[:-5] ** 2, 0.0).sum(0) * np.where(pair, d[5:] ** 2, 0.0).sum(0))
+    ac5 = num[den > 0] / den[den > 0]
+    lm_ok = np.asarray(obs.get("lm3d_valid", np.zeros(len(kp), bool)), bool) & seen
+    lm_res = lm3d_residuals(obs.get("lm3d", np.zeros(kp.shape)), lm_ok, truth)
     return {
+        **lm_res,
         "kp_error_over_box": np.nanmedian(rel, axis=0) if found.any() else np.full(gt.shape[1], np.nan),
         "missing_in_view": float(1.0 - found.sum() / max(inside.sum(), 1)),
         "swap_frames": float(swapped[seen].mean()) if seen.any() else float("nan"),
         "conf_error_rank_corr": corr,
+        "kp_autocorr5": float(np.median(ac5)) if ac5.size else float("nan"),
         "person_found": float(np.asarray(obs["person_valid"], bool)[np.asarray(truth.valid, bool)].mean()),
         "cam_rot_err_deg": float(np.median(cam_err)) if cam_err.size else float("nan"),
+    }
+
+
+def truth_landmarks(truth: Result) -> np.ndarray:
+    """The truth's 21 keypoints in 3D relative to the hips' midpoint, in C: (T, 21, 3) metres, the
+    frame of the front end's 3D landmarks (lm3d)."""
+    from ..keypoint_layout import keypoints_3d
+    from ..skeleton import forward_kinematics
+
+    scale = float(truth.body_scale)
+    grot, pos = forward_kinematics(
+        truth.local_rotations()[:, :22], default_rest_joints(scale), truth.pelvis_w
+    )
+    rel = np.einsum(
+        "tji,tkj->tki", np.asarray(truth.cam_R, float), keypoints_3d(grot, pos, scale) - pos[:, :1]
+    )
+    return rel - rel[:, 11:13].mean(axis=1, keepdims=True)
+
+
+def lm3d_residuals(lm3d: np.ndarray, ok: np.ndarray, truth: Result) -> dict[str, np.ndarray | float]:
+    """How 3D landmarks (T, 21, 3) on frames ``ok`` (T,) differ from the truth's, in the terms of the
+    simulation's lm3d noise (SimConfig.lm3d_*): each frame is fitted to the truth by a similarity
+    transform; -> the angle of the clip's median rotation and the median angle of each frame's
+    rotation away from it (deg), the median log size ratio, the per-keypoint RMS residual per axis
+    after the fit (m, (21,)) and its autocorrelation 5 frames apart."""
+    from ..geometry import matrix_to_axis_angle
+    from .metrics import umeyama
+
+    ok = np.asarray(ok, bool)
+    if ok.sum() < 10:
+        nan = float("nan")
+        return {"lm3d_rot_deg": nan, "lm3d_wander_deg": nan, "lm3d_log_scale": nan,
+                "lm3d_kp_rms": np.full(21, nan), "lm3d_autocorr5": nan}  # fmt: skip
+    lm = np.asarray(lm3d, float)[ok]
+    lm = lm - lm[:, 11:13].mean(axis=1, keepdims=True)
+    gt = truth_landmarks(truth)[ok]
+    s, R, t = umeyama(gt, lm)
+    rv = matrix_to_axis_angle(R)
+    mean_rv = np.median(rv, axis=0)
+    r = s[:, None, None] * np.einsum("tij,tkj->tki", R, lm) + t[:, None] - gt
+    x = r.reshape(len(r), -1) - r.reshape(len(r), -1).mean(0)
+    ac = (
+        (x[:-5] * x[5:]).sum(0) / np.maximum((x * x).sum(0), 1e-12)
+        if len(x) > 5
+        else np.full(x.shape[1], np.nan)
+    )
+    return {
+        "lm3d_rot_deg": float(np.degrees(np.linalg.norm(mean_rv))),
+        "lm3d_wander_deg": float(np.degrees(np.median(np.linalg.norm(rv - mean_rv, axis=1)))),
+        "lm3d_log_scale": float(np.median(np.log(np.maximum(s, 1e-9)))),
+        "lm3d_kp_rms": np.sqrt((r**2).mean(axis=(0, 2))),
+        "lm3d_autocorr5": float(np.nanmedian(ac)),
     }
 
 
@@ -312,18 +384,27 @@ def format_residuals(real: list[dict], sim: list[dict]) -> str:
                      ("missing_in_view", "keypoints in view reported missing"),
                      ("swap_frames", "frames with a left/right swap"),
                      ("conf_error_rank_corr", "rank correlation of confidence and error"),
-                     ("cam_rot_err_deg", "camera rotation error per frame, deg")):  # fmt: skip
+                     ("kp_autocorr5", "keypoint error's autocorrelation at 5 frames"),
+                     ("cam_rot_err_deg", "camera rotation error per frame, deg"),
+                     ("lm3d_rot_deg", "3D landmarks: rotation of the clip, deg"),
+                     ("lm3d_wander_deg", "3D landmarks: rotation per frame about it, deg"),
+                     ("lm3d_autocorr5", "3D landmarks: residual's autocorrelation at 5 frames")):  # fmt: skip
         lines.append(f"| {label} | {med(real, k):.4f} | {med(sim, k):.4f} |")
     kr = np.nanmedian(np.array([r["kp_error_over_box"] for r in real], float), axis=0)
     ks = np.nanmedian(np.array([r["kp_error_over_box"] for r in sim], float), axis=0)
     for name, a, b in zip(KEYPOINT_NAMES, kr, ks):
         lines.append(f"| {name} error / box size | {a:.4f} | {b:.4f} |")
+    lr = np.nanmedian(np.array([r["lm3d_kp_rms"] for r in real], float), axis=0)
+    ls = np.nanmedian(np.array([r["lm3d_kp_rms"] for r in sim], float), axis=0)
+    for name, a, b in zip(KEYPOINT_NAMES, lr, ls):
+        lines.append(f"| {name} 3D landmark residual, m | {a:.4f} | {b:.4f} |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--benchmark", default="cache/benchmark", help="the rendered benchmark's folder")
+    ap.add_argument("--benchmark", nargs="+", default=["cache/benchmark"],
+                    help="the rendered benchmark's folder (several: only with --residuals-only / --fit-noise)")  # fmt: skip
     ap.add_argument("--model", help="ONNX model (default: the bundled one)")
     ap.add_argument("--clips", type=int, default=0, help="only the first N clips (0 = all rendered)")
     ap.add_argument("--threads", type=int, default=0)
@@ -336,12 +417,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     if args.residuals_only or args.fit_noise:
-        real, sim = benchmark_residuals(args.benchmark, args.clips)
+        real, sim = [], []
+        for folder in args.benchmark:
+            r, s_ = benchmark_residuals(folder, args.clips)
+            real, sim = real + r, sim + s_
         print(format_residuals(real, sim))
         if args.fit_noise:
-            from ..training.simulation.noise_fit import fit_noise, overrides_toml
+            from ..training.simulation.noise_fit import fit_lm3d_noise, fit_noise, overrides_toml
 
-            text = overrides_toml(fit_noise(real, sim))
+            text = overrides_toml({**fit_noise(real, sim), **fit_lm3d_noise(real)})
             with open(args.fit_noise, "w") as f:
                 f.write(text)
             print(text)
@@ -349,8 +433,10 @@ def main(argv: list[str] | None = None) -> int:
             with open(args.json, "w") as f:
                 json.dump({"residuals": real, "residuals_sim": sim}, f, indent=1)
         return 0
+    if len(args.benchmark) != 1:
+        ap.error("the evaluation takes one --benchmark folder")
     runner = WatchRunner(args.model, threads=args.threads)
-    table, info = evaluate_benchmark(args.benchmark, runner, args.clips)
+    table, info = evaluate_benchmark(args.benchmark[0], runner, args.clips)
     print(format_rendered_table(table))
     if info.get("no_person"):
         print(

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+from scipy.signal import lfilter
 
 from ...frames import fov_to_focal, intrinsics_matrix
 from ...geometry import axis_angle_to_matrix, rot_x, rot_y, rot_z
@@ -85,6 +86,18 @@ def band_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma_frames: f
     k = np.exp(-0.5 * (x / sigma_frames) ** 2)
     gain = np.sqrt(np.sum(k**2)) / np.sum(k)
     return gaussian_filter1d(white, sigma_frames, axis=0, mode="reflect") / gain
+
+
+def ar1_noise(rng: np.random.Generator, shape: tuple[int, ...], frames: float) -> np.ndarray:
+    """Unit-std noise along axis 0 whose autocorrelation at lag L is exp(-L / frames) (a stationary
+    first-order autoregression; white for frames <= 0)."""
+    white = rng.standard_normal(shape)
+    if frames <= 0 or shape[0] < 2:
+        return white
+    phi = float(np.exp(-1.0 / frames))
+    drive = white.copy()
+    drive[1:] *= np.sqrt(1.0 - phi**2)  # the first sample is already at the stationary std
+    return lfilter([1.0], [1.0, -phi], drive, axis=0)
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:

@@ -8,7 +8,11 @@ the two sets into SimConfig overrides, each a ratio of measured to simulated:
 - per-keypoint noise factors: the old factor x real / simulated median error (over the box size);
 - left/right swaps: spans up to 30 frames and the per-window probability that gives the measured
   share of swapped frames (the simulated share is proportional to p_swap x mean span length);
-- dropped keypoints (conf 0 while in the picture): kp_dropout scaled by real / simulated share.
+- dropped keypoints (conf 0 while in the picture): kp_dropout scaled by real / simulated share;
+- how long an error lasts: kp_noise_frames from the measured autocorrelation 5 frames apart.
+
+:func:`fit_lm3d_noise` fits the 3D landmarks' noise from the front end's residuals alone: the
+simulated lm3d noise model has no counterpart to scale (stage 4 used 1-4 cm of white noise).
 """
 
 from __future__ import annotations
@@ -51,6 +55,10 @@ def fit_noise(real: list[dict], sim: list[dict], cfg: SimConfig | None = None) -
         out["p_swap"] = round(float(min(p, 1.0)), 3)
         out["swap_len"] = [int(length[0]), int(length[1])]
 
+    ac = _median(real, "kp_autocorr5") if all("kp_autocorr5" in r for r in real) else float("nan")
+    if np.isfinite(ac):  # exp(-5 / frames) = the measured correlation 5 frames apart
+        out["kp_noise_frames"] = round(float(-5.0 / np.log(np.clip(ac, 0.01, 0.99))), 1)
+
     m_real, m_sim = _median(real, "missing_in_view"), _median(sim, "missing_in_view")
     if np.isfinite(m_real) and m_sim > 0:
         k = m_real / m_sim
@@ -64,3 +72,30 @@ def overrides_toml(overrides: dict[str, object]) -> str:
     for k, v in overrides.items():
         lines.append(f"{k} = {list(v) if isinstance(v, (list, tuple)) else v}")
     return "\n".join(lines) + "\n"
+
+
+# the median length of a 3D rotation vector whose components are N(0, sigma^2): a Maxwell median
+_MAXWELL_MEDIAN = 1.5382
+_TORSO = [0, 1, 2, 3, 4, 5, 6, 11, 12]  # keypoints whose landmark residual sets the noise level
+
+
+def fit_lm3d_noise(real: list[dict]) -> dict[str, object]:
+    """The front end's 3D-landmark residual rows (core.evaluation.rendered.lm3d_residuals, one per
+    clip) -> SimConfig overrides of the simulated lm3d noise: the level from the torso's residual
+    (+-20 % per window), per-keypoint factors, the low-pass that gives the measured autocorrelation
+    5 frames apart (a Gaussian low-pass of sigma s correlates exp(-L^2 / 4 s^2) at lag L), the
+    per-window size error, and the per-window and per-frame rotations (per axis)."""
+    rows = [r for r in real if np.isfinite(r.get("lm3d_rot_deg", np.nan))]
+    if not rows:
+        raise ValueError("fit_lm3d_noise needs 3D-landmark residuals of at least one clip")
+    rms = np.nanmedian(np.array([r["lm3d_kp_rms"] for r in rows], float), axis=0)
+    level = float(np.median(rms[_TORSO]))
+    ac = float(np.clip(_median(rows, "lm3d_autocorr5"), 1e-3, 0.999))
+    return {
+        "lm3d_noise": [round(0.8 * level, 4), round(1.2 * level, 4)],
+        "lm3d_kp_factor": [round(float(f), 2) for f in rms / level],
+        "lm3d_smooth": round(float(5.0 / np.sqrt(-4.0 * np.log(ac))), 2),
+        "lm3d_scale_std": round(float(np.std([r["lm3d_log_scale"] for r in rows])), 3),
+        "lm3d_rot_deg": round(_median(rows, "lm3d_rot_deg") / _MAXWELL_MEDIAN, 2),
+        "lm3d_wander_deg": round(_median(rows, "lm3d_wander_deg") / _MAXWELL_MEDIAN, 2),
+    }

@@ -12,7 +12,7 @@ from ...cliff import box_from_keypoints
 from ...frames import project_points
 from ...geometry import axis_angle_to_matrix, matrix_to_6d
 from ...heading import body_angular_velocity
-from .cameras import Intrinsics, band_noise
+from .cameras import Intrinsics, ar1_noise, band_noise
 from .config import SimConfig
 
 # Detector error per keypoint relative to the torso joints: the face, wrists and feet are the
@@ -24,6 +24,7 @@ SWAP_PAIRS = np.array(
     [(1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16), (17, 18), (19, 20)]
 )
 LEG_PAIRS = SWAP_PAIRS[5:]
+HIP_KEYPOINTS = [11, 12]  # the front end's 3D landmarks are centred on their midpoint
 OCCLUSION_GROUPS: tuple[tuple[int, ...], ...] = (
     (0, 1, 2, 3, 4),  # face (turned away, hat)
     (5, 7, 9),  # left arm
@@ -103,7 +104,10 @@ def detect_keypoints(
         KP_NOISE_FACTOR if cfg.kp_noise_factor is None else np.asarray(cfg.kp_noise_factor, dtype=np.float64)
     )
     sigma = level * factor[None, :, None] * size
-    err = (0.6 * rng.standard_normal((n, K, 2)) + 0.8 * band_noise(rng, (n, K, 2), 2.0)) * sigma
+    if cfg.kp_noise_frames > 0:
+        err = ar1_noise(rng, (n, K, 2), cfg.kp_noise_frames) * sigma
+    else:
+        err = (0.6 * rng.standard_normal((n, K, 2)) + 0.8 * band_noise(rng, (n, K, 2), 2.0)) * sigma
     if cfg.p_outlier > 0:
         gross = rng.random((n, K)) < cfg.p_outlier
         err = err + gross[..., None] * rng.normal(0.0, cfg.outlier_std, (n, K, 2)) * size
@@ -189,17 +193,29 @@ def lm3d_cue(
 ) -> np.ndarray:
     """Body-relative 3D keypoints in C as a 3D-landmark detector gives them, and a flag -> (T, K*3 + 1).
 
-    ``R_cam^T (kp3d - pelvis)`` plus per-keypoint noise and a per-window size error; flagged only
-    on ``visible`` frames outside random gaps; all zeros for ``p_lm3d_missing`` of windows.
+    ``R_cam^T kp3d`` centred on the hips' midpoint (as the front end's are), then a per-window size
+    error, a rotation of the whole skeleton (a per-window part and a slowly varying part) and
+    per-keypoint noise (``lm3d_kp_factor`` x a per-window level, low-passed over ``lm3d_smooth``
+    frames); flagged only on ``visible`` frames outside random gaps; all zeros for
+    ``p_lm3d_missing`` of windows.
     """
     n, K = kp3d_w.shape[:2]
     out = np.zeros((n, K * 3 + 1))
     if rng.random() < cfg.p_lm3d_missing:
         return out
     rel = np.einsum("tji,tkj->tki", cam_R, kp3d_w - pelvis_w[:, None, :])
-    noise = rng.uniform(*cfg.lm3d_noise)
-    if noise > 0:
-        rel = rel * np.exp(rng.normal(0.0, 0.05)) + rng.normal(0.0, noise, (n, K, 3))
+    rel = rel - rel[:, HIP_KEYPOINTS].mean(axis=1, keepdims=True)
+    if cfg.lm3d_scale_std > 0:
+        rel = rel * np.exp(rng.normal(0.0, cfg.lm3d_scale_std))
+    if cfg.lm3d_rot_deg > 0 or cfg.lm3d_wander_deg > 0:
+        rotvec = np.radians(cfg.lm3d_rot_deg) * rng.standard_normal(3) + np.radians(
+            cfg.lm3d_wander_deg
+        ) * band_noise(rng, (n, 3), cfg.lm3d_wander_frames)
+        rel = np.einsum("tij,tkj->tki", axis_angle_to_matrix(rotvec), rel)
+    level = rng.uniform(*cfg.lm3d_noise)
+    if level > 0:
+        factor = np.ones(K) if cfg.lm3d_kp_factor is None else np.asarray(cfg.lm3d_kp_factor, float)
+        rel = rel + level * factor[:, None] * band_noise(rng, (n, K, 3), cfg.lm3d_smooth)
     ok = visible.copy()
     for a, b in _spans(rng, n, cfg.lm3d_gap_rate, cfg.lm3d_gap_len):
         ok[a:b] = False
