@@ -33,19 +33,25 @@ def _speed(x: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(x, axis=0), axis=-1)
 
 
-def test_pelvis_lock_stops_static_feet_and_keeps_moving_ones() -> None:
-    seq = synthetic_sequence(120, np.random.default_rng(1), "static")
+def _standing(T: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One decoded pose held for T frames: a foot in contact moves only with the pelvis."""
+    seq = synthetic_sequence(T, np.random.default_rng(seed), "static")
     dec = decode(oracle_outputs(seq), seq["cam_angvel"], seq["bbox"], seq["valid"])
+    return np.repeat(dec.local_rot[:1], T, 0), np.repeat(dec.pelvis_w[:1], T, 0), seq["rest_joints"]
+
+
+def test_pelvis_lock_stops_static_feet_and_keeps_moving_ones() -> None:
+    local, pelvis, rest = _standing(120, 1)
     rng = np.random.default_rng(2)
     drift = np.cumsum(rng.normal(0, 0.01, (120, 3)), 0)  # a sliding, noisy trajectory
     contact = np.zeros((120, 6))
     contact[:, 1] = 1.0  # left foot planted all the time
-    locked = lock_pelvis(dec.local_rot, dec.pelvis_w + drift, contact, seq["rest_joints"])
-    _, j = forward_kinematics(dec.local_rot, seq["rest_joints"], locked)
+    locked = lock_pelvis(local, pelvis + drift, contact, rest)
+    _, j = forward_kinematics(local, rest, locked)
     assert np.abs(np.diff(j[:, CONTACT_JOINTS[1]], axis=0)).max() < 1e-9
-    no = lock_pelvis(dec.local_rot, dec.pelvis_w + drift, np.zeros((120, 6)), seq["rest_joints"])
-    assert np.allclose(no, dec.pelvis_w + drift)
-    assert np.allclose(locked[0], (dec.pelvis_w + drift)[0])
+    no = lock_pelvis(local, pelvis + drift, np.zeros((120, 6)), rest)
+    assert np.allclose(no, pelvis + drift)
+    assert np.allclose(locked[0], (pelvis + drift)[0])
 
 
 def test_contact_phases_use_hysteresis() -> None:
@@ -137,3 +143,20 @@ def test_pelvis_lock_then_pins_stop_a_sliding_foot_and_keep_short_input() -> Non
     one_p = lock_pelvis(local[:1], pelvis[:1], contact[:1], rest)
     one_l = pin_feet(local[:1], one_p, contact[:1], rest)
     assert np.allclose(one_l, local[:1]) and np.allclose(one_p, pelvis[:1])
+
+
+def test_pelvis_lock_does_not_pass_a_pose_glitch_on_to_the_pelvis() -> None:
+    local, pelvis, rest = _standing(60, 4)
+    contact = np.zeros((60, 6))
+    contact[:, 1] = 1.0  # left foot planted throughout
+    glitch = local.copy()
+    glitch[30:33, 0] = (
+        axis_angle_to_matrix(np.array([0.0, np.pi, 0.0])) @ local[30:33, 0]
+    )  # turned round 3 frames
+    sliding = pelvis + np.linspace(0, 0.3, 60)[:, None] * np.array([1.0, 0.0, 0.0])  # 5 mm a frame
+    locked = lock_pelvis(glitch, sliding, contact, rest)
+    steps = _speed(locked)
+    assert steps.max() < 0.1  # metres: the body turned round, the pelvis does not jump with it
+    _, j = forward_kinematics(glitch, rest, locked)
+    calm = np.r_[0:28, 34:59]  # away from the glitch the slide is still taken out
+    assert _speed(j[:, CONTACT_JOINTS[1]])[calm].max() < 1e-9

@@ -27,10 +27,14 @@ def _cfg(tmp: Path, name: str) -> dict:
 def test_both_configs_parse_into_the_network_and_loss_settings() -> None:
     from core.training.losses import LossWeights
     from core.training.network import NetConfig
+    from core.training.simulation import SimConfig
 
-    for name in ("cpu_small.toml", "gpu_large.toml", "cpu_detector_noise.toml", "cpu_motion_features.toml"):
+    names = sorted(p.name for p in CONFIG.parent.glob("*.toml"))
+    assert {"cpu_small.toml", "gpu_large.toml", "cpu_motion_features.toml", "cpu_lm3d.toml"} <= set(names)
+    for name in names:
         cfg = T.load_config(CONFIG.parent / name)
         T._dataclass_from(NetConfig, cfg["model"])
+        SimConfig(**cfg["data"].get("simulation", {}))  # every simulation key is a SimConfig field
         w = T._dataclass_from(LossWeights, cfg["loss"])
         # supp. B.5 but j2d: 1000 there, 100 here (docs/MODEL_CARD.md, "The depth-flip trap")
         assert w.cr_j3d == 500 and w.j2d == 100

@@ -28,6 +28,10 @@ from .smoothing import gaussian_smooth
 CONTACT_THRESHOLD = 0.5
 PIN_SMOOTH_SIGMA = 1.5  # frames: the ankle targets are smoothed so a pin starts and ends without a jerk
 RELEASE_THRESHOLD = 0.3  # a pinned foot stays pinned until P(static) falls below this
+# metres per 30 Hz step: a planted foot that the pose moves further than this is a pose glitch (a
+# leg flipped for a frame or two), not sliding, and is not passed on to the pelvis: the lock's
+# correction fades from full at LOCK_MAX_STEP to none at twice it (the sample: a 31 cm pelvis jump)
+LOCK_MAX_STEP = 0.05
 EDGE_FRAMES = 2  # frames over which a pin fades in and out at the ends of a contact phase
 # (hip, knee, ankle, toe) joints and their contact channels in CONTACT_JOINTS order
 LEGS = ((1, 4, 7, 10), (2, 5, 8, 11))
@@ -52,7 +56,9 @@ def lock_pelvis(
     displacement of the contact joints, averaged with weights that rise from 0 at ``threshold``
     to 1 at P = 1 (at both ends of the step), is taken out of the pelvis step; the corrected steps
     are integrated from the original frame-0 pelvis. Soft weights rather than an on/off switch:
-    a switch makes the pelvis velocity jump whenever a contact starts or ends (jitter).
+    a switch makes the pelvis velocity jump whenever a contact starts or ends (jitter). A step
+    whose contact joints move more than ``LOCK_MAX_STEP`` is corrected less, and not at all past
+    twice it.
     """
     pelvis_w = np.asarray(pelvis_w, dtype=np.float64)
     if len(pelvis_w) < 2:
@@ -63,7 +69,9 @@ def lock_pelvis(
     disp = feet[1:] - feet[:-1]
     total = w.sum(-1, keepdims=True)
     mean_disp = (disp * w[..., None]).sum(1) / np.maximum(total, _EPS)
-    corr = mean_disp * w.max(-1, keepdims=True)
+    size = np.linalg.norm(mean_disp, axis=-1, keepdims=True)
+    trust = np.clip(2.0 - size / LOCK_MAX_STEP, 0.0, 1.0)
+    corr = mean_disp * w.max(-1, keepdims=True) * trust
     steps = pelvis_w[1:] - pelvis_w[:-1] - corr
     return np.concatenate([pelvis_w[:1], pelvis_w[:1] + np.cumsum(steps, axis=0)], axis=0)
 

@@ -40,9 +40,10 @@ class Observations:
 
     kp2d (T, 21, 3) pixels + conf (0 = missing); box (T, 3) CLIFF (cx, cy, s) pixels, held from
     the nearest seen frame where the person is not seen; lm3d (T, 21, 3) detector 3D keypoints in
-    C, metres, pelvis-centred, with lm3d_valid (T,); person_valid (T,); truncated (T,) person
-    seen but partly outside the picture; frame_index (T,) video frame numbers; image_size (W, H);
-    times (T,) seconds, set only when the video's frames are not evenly spaced (variable rate).
+    C, metres, centred on the hips' midpoint, with lm3d_valid (T,); person_valid (T,); truncated
+    (T,) person seen but partly outside the picture; frame_index (T,) video frame numbers;
+    image_size (W, H); times (T,) seconds, set only when the video's frames are not evenly spaced
+    (variable rate).
     """
 
     fps: float
