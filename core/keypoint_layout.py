@@ -36,6 +36,16 @@ def _swap_side(name: str) -> str:
     return name.replace("left", "@").replace("right", "left").replace("@", "right")
 
 
+HIPS: tuple[int, int] = (KEYPOINT_INDEX["left_hip"], KEYPOINT_INDEX["right_hip"])
+
+
+def hip_centred(kp: np.ndarray) -> np.ndarray:
+    """3D keypoints (..., 21, 3) less their hips' midpoint: the origin of a 3D-landmark detector's
+    output (BlazePose's world landmarks, the front end's lm3d)."""
+    kp = np.asarray(kp, dtype=np.float64)
+    return kp - kp[..., list(HIPS), :].mean(axis=-2, keepdims=True)
+
+
 # keypoint index -> index of the same keypoint on the other side (for mirroring)
 MIRROR: np.ndarray = np.array([KEYPOINT_INDEX[_swap_side(n)] for n in KEYPOINT_NAMES], dtype=np.int64)
 

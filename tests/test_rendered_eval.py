@@ -168,7 +168,7 @@ def test_the_lm3d_noise_fit_recovers_the_noise_the_simulation_was_given() -> Non
     T, eye = len(rel), np.broadcast_to(np.eye(3), (len(rel), 3, 3))
     rows = []
     for seed in range(40):
-        lm = lm3d_cue(rel, np.zeros((T, 3)), eye, np.ones(T, bool), np.random.default_rng(seed), given)
+        lm = lm3d_cue(rel, eye, np.ones(T, bool), np.random.default_rng(seed), given)
         rows.append(lm3d_residuals(lm[:, :-1].reshape(T, 21, 3), lm[:, -1] > 0, truth))
     fit = fit_lm3d_noise(rows)
     # the similarity fit absorbs part of each frame's noise, so the fitted level reads a little low

@@ -165,8 +165,7 @@ def simulated_detector(truth: Result, seed: int, cfg: Any = None) -> dict[str, n
     box, ok = true_boxes(gt[..., :2], seen)
     kp, _ = detect_keypoints(gt[..., :2], seen, box, intr, rng, cfg)
     rel = truth_landmarks(truth)
-    lm = lm3d_cue(rel, np.zeros((len(rel), 3)), np.broadcast_to(np.eye(3), (len(rel), 3, 3)),
-                  ok, rng, cfg.replace(p_lm3d_missing=0.0))  # fmt: skip
+    lm = lm3d_cue(rel, np.broadcast_to(np.eye(3), (len(rel), 3, 3)), ok, rng, cfg.replace(p_lm3d_missing=0.0))
     return {"kp2d": kp, "box": box, "person_valid": ok & np.asarray(truth.valid, bool),
             "lm3d": lm[:, :-1].reshape(rel.shape), "lm3d_valid": lm[:, -1] > 0,
             "cam_dR": gyro_angvel(np.asarray(truth.cam_R, float), rng, cfg)}  # fmt: skip
@@ -206,14 +205,10 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     R = np.asarray(truth.cam_R, float)
     dR_true = np.swapaxes(R[:-1], -1, -2) @ R[1:]
     cam_err = np.degrees(rotation_angle(np.swapaxes(np.asarray(obs["cam_dR"], float)[:-1], -1, -2) @ dR_true))
-    # how long an error lasts: residuals (less each keypoint's mean, gross ones left out) 5 frames apart
+    # how long an error lasts: residuals 5 frames apart, gross ones (swaps, jumps) left out
     d = np.where(found[..., None], (kp[..., :2] - gt[..., :2]) / size[:, None, None], np.nan)
-    d = d - np.nanmean(d, axis=0)
-    d = np.where(np.abs(d) < 0.1, d, np.nan)
-    pair = np.isfinite(d[:-5]) & np.isfinite(d[5:])
-    num = np.where(pair, d[:-5] * d[5:], 0.0).sum(0)
-    den = np.sqrt(np.where(pair, d[:-5] ** 2, 0.0).sum(0) * np.where(pair, d[5:] ** 2, 0.0).sum(0))
-    ac5 = num[den > 0] / den[den > 0]
+    d = np.where(np.abs(d - np.nanmean(d, axis=0)) < 0.1, d, np.nan)
+    ac5 = lag_correlation(d.reshape(len(d), -1), 5)
     lm_ok = np.asarray(obs.get("lm3d_valid", np.zeros(len(kp), bool)), bool) & seen
     lm_res = lm3d_residuals(obs.get("lm3d", np.zeros(kp.shape)), lm_ok, truth)
     return {
@@ -222,26 +217,41 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
         "missing_in_view": float(1.0 - found.sum() / max(inside.sum(), 1)),
         "swap_frames": float(swapped[seen].mean()) if seen.any() else float("nan"),
         "conf_error_rank_corr": corr,
-        "kp_autocorr5": float(np.median(ac5)) if ac5.size else float("nan"),
+        "kp_autocorr5": float(np.nanmedian(ac5)) if np.isfinite(ac5).any() else float("nan"),
         "person_found": float(np.asarray(obs["person_valid"], bool)[np.asarray(truth.valid, bool)].mean()),
         "cam_rot_err_deg": float(np.median(cam_err)) if cam_err.size else float("nan"),
     }
 
 
+def lag_correlation(x: np.ndarray, lag: int) -> np.ndarray:
+    """Correlation (C,) of each column of x (T, C) with itself ``lag`` rows later, each column less
+    its mean, over the row pairs where both are finite (NaN marks a missing value); NaN where a
+    column has no such pair."""
+    x = np.asarray(x, dtype=np.float64)
+    if len(x) <= lag:
+        return np.full(x.shape[1:], np.nan)
+    finite = np.isfinite(x)
+    x = x - np.where(finite, x, 0.0).sum(0) / np.maximum(finite.sum(0), 1)
+    a, b = x[:-lag], x[lag:]
+    pair = np.isfinite(a) & np.isfinite(b)
+    a, b = np.where(pair, a, 0.0), np.where(pair, b, 0.0)
+    den = np.sqrt((a * a).sum(0) * (b * b).sum(0))
+    return np.where(den > 0, (a * b).sum(0) / np.maximum(den, 1e-300), np.nan)
+
+
 def truth_landmarks(truth: Result) -> np.ndarray:
     """The truth's 21 keypoints in 3D relative to the hips' midpoint, in C: (T, 21, 3) metres, the
     frame of the front end's 3D landmarks (lm3d)."""
-    from ..keypoint_layout import keypoints_3d
+    from ..keypoint_layout import hip_centred, keypoints_3d
     from ..skeleton import forward_kinematics
 
     scale = float(truth.body_scale)
     grot, pos = forward_kinematics(
         truth.local_rotations()[:, :22], default_rest_joints(scale), truth.pelvis_w
     )
-    rel = np.einsum(
-        "tji,tkj->tki", np.asarray(truth.cam_R, float), keypoints_3d(grot, pos, scale) - pos[:, :1]
+    return hip_centred(
+        np.einsum("tji,tkj->tki", np.asarray(truth.cam_R, float), keypoints_3d(grot, pos, scale))
     )
-    return rel - rel[:, 11:13].mean(axis=1, keepdims=True)
 
 
 def lm3d_residuals(lm3d: np.ndarray, ok: np.ndarray, truth: Result) -> dict[str, np.ndarray | float]:
@@ -251,6 +261,7 @@ def lm3d_residuals(lm3d: np.ndarray, ok: np.ndarray, truth: Result) -> dict[str,
     rotation away from it (deg), the median log size ratio, the per-keypoint RMS residual per axis
     after the fit (m, (21,)) and its autocorrelation 5 frames apart."""
     from ..geometry import matrix_to_axis_angle
+    from ..keypoint_layout import hip_centred
     from .metrics import umeyama
 
     ok = np.asarray(ok, bool)
@@ -258,19 +269,13 @@ def lm3d_residuals(lm3d: np.ndarray, ok: np.ndarray, truth: Result) -> dict[str,
         nan = float("nan")
         return {"lm3d_rot_deg": nan, "lm3d_wander_deg": nan, "lm3d_log_scale": nan,
                 "lm3d_kp_rms": np.full(21, nan), "lm3d_autocorr5": nan}  # fmt: skip
-    lm = np.asarray(lm3d, float)[ok]
-    lm = lm - lm[:, 11:13].mean(axis=1, keepdims=True)
+    lm = hip_centred(np.asarray(lm3d, float)[ok])
     gt = truth_landmarks(truth)[ok]
     s, R, t = umeyama(gt, lm)
     rv = matrix_to_axis_angle(R)
     mean_rv = np.median(rv, axis=0)
     r = s[:, None, None] * np.einsum("tij,tkj->tki", R, lm) + t[:, None] - gt
-    x = r.reshape(len(r), -1) - r.reshape(len(r), -1).mean(0)
-    ac = (
-        (x[:-5] * x[5:]).sum(0) / np.maximum((x * x).sum(0), 1e-12)
-        if len(x) > 5
-        else np.full(x.shape[1], np.nan)
-    )
+    ac = lag_correlation(r.reshape(len(r), -1), 5)
     return {
         "lm3d_rot_deg": float(np.degrees(np.linalg.norm(mean_rv))),
         "lm3d_wander_deg": float(np.degrees(np.median(np.linalg.norm(rv - mean_rv, axis=1)))),

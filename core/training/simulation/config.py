@@ -62,8 +62,8 @@ class SimConfig:
     kp_noise: Range = (0.003, 0.015)  # pixel noise std as a fraction of the box size
     kp_noise_factor: tuple[float, ...] | None = None  # per keypoint (21); None: observations.KP_NOISE_FACTOR
     # 0: the noise is 0.6 white + 0.8 low-passed over 2 frames (correlation 0.14 at 5 frames); > 0: it
-    # is correlated as exp(-lag / kp_noise_frames), as the front end's (6 frames on the training
-    # renders: its smoothing filter and its tracking carry an error from frame to frame)
+    # is correlated as exp(-lag / kp_noise_frames), as the front end's (6.7-7.3 frames on the
+    # training renders: its smoothing filter and its tracking carry an error from frame to frame)
     kp_noise_frames: float = 0.0
     p_outlier: float = 0.01  # per keypoint and frame: a gross error
     outlier_std: float = 0.1  # of the box size
@@ -98,7 +98,8 @@ class SimConfig:
     lm3d_gap_len: Range = (5, 40)
     # The defaults below leave lm3d_noise white and the same on every keypoint; the front end's 3D
     # landmarks are 4-11 cm off per keypoint after a similarity fit, correlated over ~5 frames, and
-    # rotated 5-13 degrees as a whole (noise_fit.fit_lm3d_noise; docs/MODEL_CARD.md, stage 7).
+    # the skeleton is turned 6 deg per window and 7 deg frame to frame (per axis) as a whole
+    # (noise_fit.fit_lm3d_noise; docs/MODEL_CARD.md, stage 7).
     lm3d_kp_factor: tuple[float, ...] | None = None  # per keypoint (21) x lm3d_noise; None: all 1
     lm3d_smooth: float = 0.0  # frames; Gaussian low-pass of the per-keypoint noise
     lm3d_scale_std: float = 0.05  # log size error per window

@@ -12,6 +12,7 @@ from ...cliff import box_from_keypoints
 from ...frames import project_points
 from ...geometry import axis_angle_to_matrix, matrix_to_6d
 from ...heading import body_angular_velocity
+from ...keypoint_layout import hip_centred
 from .cameras import Intrinsics, ar1_noise, band_noise
 from .config import SimConfig
 
@@ -24,7 +25,6 @@ SWAP_PAIRS = np.array(
     [(1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16), (17, 18), (19, 20)]
 )
 LEG_PAIRS = SWAP_PAIRS[5:]
-HIP_KEYPOINTS = [11, 12]  # the front end's 3D landmarks are centred on their midpoint
 OCCLUSION_GROUPS: tuple[tuple[int, ...], ...] = (
     (0, 1, 2, 3, 4),  # face (turned away, hat)
     (5, 7, 9),  # left arm
@@ -185,7 +185,6 @@ def vo_direction(
 
 def lm3d_cue(
     kp3d_w: np.ndarray,
-    pelvis_w: np.ndarray,
     cam_R: np.ndarray,
     visible: np.ndarray,
     rng: np.random.Generator,
@@ -203,8 +202,7 @@ def lm3d_cue(
     out = np.zeros((n, K * 3 + 1))
     if rng.random() < cfg.p_lm3d_missing:
         return out
-    rel = np.einsum("tji,tkj->tki", cam_R, kp3d_w - pelvis_w[:, None, :])
-    rel = rel - rel[:, HIP_KEYPOINTS].mean(axis=1, keepdims=True)
+    rel = hip_centred(np.einsum("tji,tkj->tki", cam_R, kp3d_w))
     if cfg.lm3d_scale_std > 0:
         rel = rel * np.exp(rng.normal(0.0, cfg.lm3d_scale_std))
     if cfg.lm3d_rot_deg > 0 or cfg.lm3d_wander_deg > 0:

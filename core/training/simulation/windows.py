@@ -199,7 +199,7 @@ def _observe(
         "bbox": bbox,
         "cam_angvel": angvel_6d(gyro_angvel(cam_R, rng, cfg)),
         "cam_vel": vo_direction(cam_t, cam_R, rng, cfg),
-        "lm3d": lm3d_cue(kp3d, pelvis, cam_R, visible, rng, cfg),
+        "lm3d": lm3d_cue(kp3d, cam_R, visible, rng, cfg),
     }
     targets["kp2d_px"] = uv
     targets["box"] = box
