@@ -187,6 +187,33 @@ def test_the_lm3d_noise_fit_recovers_the_noise_the_simulation_was_given() -> Non
         fit_lm3d_noise([lm3d_residuals(rel, np.zeros(T, bool), truth)])
 
 
+def test_the_fits_recover_how_far_the_simulated_detector_moves_the_limbs() -> None:
+    from core.evaluation.rendered import detector_residuals, simulated_detector
+    from core.training.simulation import SimConfig
+    from core.training.simulation.noise_fit import fit_lm3d_noise, fit_noise
+    from core.training.simulation.observations import KP_NOISE_FACTOR
+
+    truth, _ = _truth(240)
+    kp_shrink, lm_shrink = np.full(21, 0.9), np.full(21, 0.8)
+    kp_shrink[13:21], lm_shrink[13:21] = 0.6, 0.5  # legs that move less than the body's
+    plain = SimConfig(p_swap=0.0)
+    given = plain.replace(kp_shrink=tuple(kp_shrink), lm3d_shrink=tuple(lm_shrink))
+    real = [detector_residuals(simulated_detector(truth, s, given), truth) for s in range(6)]
+    sim = [detector_residuals(simulated_detector(truth, s, plain), truth) for s in range(6)]
+    assert abs(np.median([r["kp_slope"][13:21] for r in sim]) - 1.0) < 0.05  # noise alone: no shrink
+    fit = {**fit_noise(real, sim, plain), **fit_lm3d_noise(real)}
+    np.testing.assert_allclose(fit["kp_shrink"][13:21], 0.6, atol=0.08)
+    np.testing.assert_allclose(fit["lm3d_shrink"][13:21], 0.5, atol=0.1)
+    assert (
+        abs(np.median(fit["kp_shrink"][:5]) - 0.9) < 0.08
+        and abs(np.median(fit["lm3d_shrink"][:5]) - 0.8) < 0.1
+    )
+    # the legs' lost motion is read as shrink, not as noise: the noise factors stay as given
+    np.testing.assert_allclose(np.array(fit["kp_noise_factor"])[13:21], KP_NOISE_FACTOR[13:21], rtol=0.25)
+    unfit = fit_noise([{k: v for k, v in r.items() if k != "kp_slope"} for r in real], sim, plain)
+    assert "kp_shrink" not in unfit  # rows from before the slope was measured fit as they did
+
+
 def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets(small_benchmark) -> None:
     from core.cliff import weak_cam_to_translation
     from core.heading import yaw_angle

@@ -178,7 +178,9 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     picture reported missing (conf 0), the share of frames with a left/right swap (either the arms'
     or the legs' pairs fit the truth better swapped), the confidence's rank correlation with the
     error, the error's autocorrelation 5 frames apart (median over keypoints and axes), and the
-    camera's per-frame rotation error in degrees (median), against the truth; and
+    camera's per-frame rotation error in degrees (median), against the truth; how far the
+    keypoints move about the hips per unit of true motion (:func:`articulation_slope`) and the
+    error left against the truth moved that much less (``kp_noise_over_box``); and
     the 3D landmarks' residuals (:func:`lm3d_residuals`).
     """
     from ..geometry import rotation_angle
@@ -209,11 +211,20 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     d = np.where(found[..., None], (kp[..., :2] - gt[..., :2]) / size[:, None, None], np.nan)
     d = np.where(np.abs(d - np.nanmean(d, axis=0)) < 0.1, d, np.nan)
     ac5 = lag_correlation(d.reshape(len(d), -1), 5)
+    # how far the keypoints move about the hips per unit of true motion, on frames without a swap,
+    # and the error left against the truth moved that little (the noise SimConfig adds on top)
+    hips = lambda k: k[..., :2] - 0.5 * (k[:, 11:12, :2] + k[:, 12:13, :2])  # noqa: E731
+    steady = found & found[:, [11]] & found[:, [12]] & ~swapped[:, None]
+    slope = articulation_slope(hips(kp), hips(gt), steady)
+    moved = shrunk_truth(hips(gt), slope, steady) + (gt[..., :2] - hips(gt))
+    noise = np.where(found, np.linalg.norm(kp[..., :2] - moved, axis=-1) / size[:, None], np.nan)
     lm_ok = np.asarray(obs.get("lm3d_valid", np.zeros(len(kp), bool)), bool) & seen
     lm_res = lm3d_residuals(obs.get("lm3d", np.zeros(kp.shape)), lm_ok, truth)
     return {
         **lm_res,
         "kp_error_over_box": np.nanmedian(rel, axis=0) if found.any() else np.full(gt.shape[1], np.nan),
+        "kp_slope": slope,
+        "kp_noise_over_box": np.nanmedian(noise, axis=0) if found.any() else np.full(gt.shape[1], np.nan),
         "missing_in_view": float(1.0 - found.sum() / max(inside.sum(), 1)),
         "swap_frames": float(swapped[seen].mean()) if seen.any() else float("nan"),
         "conf_error_rank_corr": corr,
@@ -239,6 +250,59 @@ def lag_correlation(x: np.ndarray, lag: int) -> np.ndarray:
     return np.where(den > 0, (a * b).sum(0) / np.maximum(den, 1e-300), np.nan)
 
 
+SLOPE_WINDOW = 120  # frames: the training windows' length, over which SimConfig's shrink takes its mean
+
+
+def _windows(T: int, window: int = SLOPE_WINDOW) -> list[np.ndarray]:
+    return np.array_split(np.arange(T), max(1, T // window))
+
+
+def articulation_slope(x: np.ndarray, g: np.ndarray, ok: np.ndarray, similarity: bool = False) -> np.ndarray:
+    """How far a detector moves each keypoint per unit of true motion: x, g (T, K, D) detected and
+    true keypoints (already relative to the hips), ok (T, K) usable; in each window of about
+    ``SLOPE_WINDOW`` frames, the least-squares slope of x's deviation from its window mean on g's
+    (x fitted to g by one similarity transform per window first when ``similarity``: the 3D
+    landmarks' own rotation and size) -> median over windows (K,); NaN where no window has half its
+    frames usable. 1 is a detector that moves as far as the body, SimConfig.kp_shrink / lm3d_shrink
+    below 1 one that stays closer to a mean pose."""
+    from .metrics import umeyama
+
+    x, g, ok = np.asarray(x, float), np.asarray(g, float), np.asarray(ok, bool)
+    slopes = []
+    for w in _windows(len(x)):
+        xw, gw, okw = x[w], g[w], ok[w]
+        if similarity:
+            rows = okw.all(1)
+            if rows.sum() < len(w) / 2:
+                continue
+            s, R, t = umeyama(gw[rows].reshape(1, -1, 3), xw[rows].reshape(1, -1, 3))
+            xw = s[0] * np.einsum("ij,tkj->tki", R[0], xw) + t[0]
+        n = okw.sum(0)
+        wt = okw[..., None].astype(float)
+        dx = (xw - (xw * wt).sum(0) / np.maximum(n, 1)[:, None]) * wt
+        dg = (gw - (gw * wt).sum(0) / np.maximum(n, 1)[:, None]) * wt
+        den = (dg * dg).sum((0, 2))
+        slopes.append(
+            np.where((n >= len(w) / 2) & (den > 0), (dx * dg).sum((0, 2)) / np.maximum(den, 1e-12), np.nan)
+        )
+    if not slopes:
+        return np.full(x.shape[1], np.nan)
+    a = np.array(slopes)
+    return np.array([np.nanmedian(c) if np.isfinite(c).any() else np.nan for c in a.T])
+
+
+def shrunk_truth(g: np.ndarray, slope: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """The truth g (T, K, D, relative to the hips) moved as a detector with ``slope`` (K,) moves it,
+    window by window (SimConfig's shrink): what is left of the detector's error is its noise."""
+    from ..training.simulation.observations import shrink_about_mean
+
+    k = np.where(np.isfinite(slope), np.clip(slope, 0.0, 1.0), 1.0)
+    out = np.array(g, dtype=np.float64)
+    for w in _windows(len(g)):
+        out[w] = shrink_about_mean(out[w], k, np.asarray(ok, bool)[w])
+    return out
+
+
 def truth_landmarks(truth: Result) -> np.ndarray:
     """The truth's 21 keypoints in 3D relative to the hips' midpoint, in C: (T, 21, 3) metres, the
     frame of the front end's 3D landmarks (lm3d)."""
@@ -259,7 +323,9 @@ def lm3d_residuals(lm3d: np.ndarray, ok: np.ndarray, truth: Result) -> dict[str,
     simulation's lm3d noise (SimConfig.lm3d_*): each frame is fitted to the truth by a similarity
     transform; -> the angle of the clip's median rotation and the median angle of each frame's
     rotation away from it (deg), the median log size ratio, the per-keypoint RMS residual per axis
-    after the fit (m, (21,)) and its autocorrelation 5 frames apart."""
+    after the fit (m, (21,)) and its autocorrelation 5 frames apart; how far the landmarks move
+    per unit of true motion (:func:`articulation_slope`, (21,)) and the per-keypoint RMS residual
+    left against the truth moved that much less (``lm3d_noise_rms``, m, (21,))."""
     from ..geometry import matrix_to_axis_angle
     from ..keypoint_layout import hip_centred
     from .metrics import umeyama
@@ -268,20 +334,27 @@ def lm3d_residuals(lm3d: np.ndarray, ok: np.ndarray, truth: Result) -> dict[str,
     if ok.sum() < 10:
         nan = float("nan")
         return {"lm3d_rot_deg": nan, "lm3d_wander_deg": nan, "lm3d_log_scale": nan,
-                "lm3d_kp_rms": np.full(21, nan), "lm3d_autocorr5": nan}  # fmt: skip
+                "lm3d_kp_rms": np.full(21, nan), "lm3d_autocorr5": nan, "lm3d_slope": np.full(21, nan),
+                "lm3d_noise_rms": np.full(21, nan)}  # fmt: skip
     lm = hip_centred(np.asarray(lm3d, float)[ok])
     gt = truth_landmarks(truth)[ok]
     s, R, t = umeyama(gt, lm)
     rv = matrix_to_axis_angle(R)
     mean_rv = np.median(rv, axis=0)
-    r = s[:, None, None] * np.einsum("tij,tkj->tki", R, lm) + t[:, None] - gt
+    fitted = s[:, None, None] * np.einsum("tij,tkj->tki", R, lm) + t[:, None]
+    r = fitted - gt
     ac = lag_correlation(r.reshape(len(r), -1), 5)
+    every = np.ones(gt.shape[:2], bool)
+    slope = articulation_slope(lm, gt, every, similarity=True)
+    noise = fitted - shrunk_truth(gt, slope, every)
     return {
         "lm3d_rot_deg": float(np.degrees(np.linalg.norm(mean_rv))),
         "lm3d_wander_deg": float(np.degrees(np.median(np.linalg.norm(rv - mean_rv, axis=1)))),
         "lm3d_log_scale": float(np.median(np.log(np.maximum(s, 1e-9)))),
         "lm3d_kp_rms": np.sqrt((r**2).mean(axis=(0, 2))),
         "lm3d_autocorr5": float(np.nanmedian(ac)),
+        "lm3d_slope": slope,
+        "lm3d_noise_rms": np.sqrt((noise**2).mean(axis=(0, 2))),
     }
 
 
@@ -395,14 +468,11 @@ def format_residuals(real: list[dict], sim: list[dict]) -> str:
                      ("lm3d_wander_deg", "3D landmarks: rotation per frame about it, deg"),
                      ("lm3d_autocorr5", "3D landmarks: residual's autocorrelation at 5 frames")):  # fmt: skip
         lines.append(f"| {label} | {med(real, k):.4f} | {med(sim, k):.4f} |")
-    kr = np.nanmedian(np.array([r["kp_error_over_box"] for r in real], float), axis=0)
-    ks = np.nanmedian(np.array([r["kp_error_over_box"] for r in sim], float), axis=0)
-    for name, a, b in zip(KEYPOINT_NAMES, kr, ks):
-        lines.append(f"| {name} error / box size | {a:.4f} | {b:.4f} |")
-    lr = np.nanmedian(np.array([r["lm3d_kp_rms"] for r in real], float), axis=0)
-    ls = np.nanmedian(np.array([r["lm3d_kp_rms"] for r in sim], float), axis=0)
-    for name, a, b in zip(KEYPOINT_NAMES, lr, ls):
-        lines.append(f"| {name} 3D landmark residual, m | {a:.4f} | {b:.4f} |")
+    for key, label in (("kp_error_over_box", "error / box size"), ("kp_slope", "articulation slope (2D)"),
+                       ("lm3d_kp_rms", "3D landmark residual, m"), ("lm3d_slope", "articulation slope (3D landmarks)")):  # fmt: skip
+        per_kp = [np.nanmedian(np.array([r[key] for r in rs], float), axis=0) for rs in (real, sim)]
+        for name, a, b in zip(KEYPOINT_NAMES, *per_kp):
+            lines.append(f"| {name} {label} | {a:.4f} | {b:.4f} |")
     return "\n".join(lines)
 
 

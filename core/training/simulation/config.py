@@ -65,6 +65,10 @@ class SimConfig:
     # is correlated as exp(-lag / kp_noise_frames), as the front end's (6.7-7.3 frames on the
     # training renders: its smoothing filter and its tracking carry an error from frame to frame)
     kp_noise_frames: float = 0.0
+    # None: the detector moves each keypoint as far as the body does; a tuple (21): each keypoint's
+    # offset from the hips' midpoint moves that much of the true amount about its mean over the
+    # window (the front end's: 0.66-0.99, legs ~0.85 on the training renders; noise_fit fits it)
+    kp_shrink: tuple[float, ...] | None = None
     p_outlier: float = 0.01  # per keypoint and frame: a gross error
     outlier_std: float = 0.1  # of the box size
     kp_dropout: Range = (0.0, 0.05)  # per keypoint and frame: conf 0
@@ -106,6 +110,9 @@ class SimConfig:
     lm3d_rot_deg: float = 0.0  # std of a per-window rotation of the whole skeleton (per axis)
     lm3d_wander_deg: float = 0.0  # std of a slowly varying rotation on top of it (per axis)
     lm3d_wander_frames: float = 10.0  # its correlation time (Gaussian sigma, frames)
+    # as kp_shrink, for the hip-centred 3D landmarks (the front end's move the legs ~0.6 as far as
+    # the truth: BlazePose's 3D pose keeps close to a mean pose)
+    lm3d_shrink: tuple[float, ...] | None = None
 
     # labels
     contact_speed: float = 0.15  # m/s, paper supp. B.4

@@ -9,7 +9,9 @@ the two sets into SimConfig overrides, each a ratio of measured to simulated:
 - left/right swaps: spans up to 30 frames and the per-window probability that gives the measured
   share of swapped frames (the simulated share is proportional to p_swap x mean span length);
 - dropped keypoints (conf 0 while in the picture): kp_dropout scaled by real / simulated share;
-- how long an error lasts: kp_noise_frames from the measured autocorrelation 5 frames apart.
+- how long an error lasts: kp_noise_frames from the measured autocorrelation 5 frames apart;
+- how far the keypoints move about the hips per unit of true motion (kp_shrink; the noise factors
+  are then fitted on what is left).
 
 :func:`fit_lm3d_noise` fits the 3D landmarks' noise from the front end's residuals alone: the
 simulated lm3d noise model has no counterpart to scale (stage 4 used 1-4 cm of white noise).
@@ -39,11 +41,17 @@ def fit_noise(real: list[dict], sim: list[dict], cfg: SimConfig | None = None) -
         raise ValueError("fit_noise needs residuals of at least one clip from each source")
     cfg = cfg or SimConfig()
     old = KP_NOISE_FACTOR if cfg.kp_noise_factor is None else np.asarray(cfg.kp_noise_factor, float)
-    er = np.nanmedian(np.array([r["kp_error_over_box"] for r in real], float), axis=0)
-    es = np.nanmedian(np.array([r["kp_error_over_box"] for r in sim], float), axis=0)
+    # with the articulation measured, the noise is what is left once the keypoints move as little
+    # as the front end moves them (kp_shrink), so that the two together give the measured error
+    shrink = all("kp_slope" in r and "kp_noise_over_box" in r for r in real + sim)
+    key = "kp_noise_over_box" if shrink else "kp_error_over_box"
+    er = np.nanmedian(np.array([r[key] for r in real], float), axis=0)
+    es = np.nanmedian(np.array([r[key] for r in sim], float), axis=0)
     ratio = np.where(np.isfinite(er) & np.isfinite(es) & (es > 0), er / np.maximum(es, 1e-9), 1.0)
     factor = np.clip(old * ratio, 0.5, 6.0)
     out: dict[str, object] = {"kp_noise_factor": [round(float(f), 3) for f in factor]}
+    if shrink:
+        out["kp_shrink"] = _shrink(real, "kp_slope")
 
     s_real, s_sim = _median(real, "swap_frames"), _median(sim, "swap_frames")
     if np.isfinite(s_real) and s_sim > 0:
@@ -66,6 +74,14 @@ def fit_noise(real: list[dict], sim: list[dict], cfg: SimConfig | None = None) -
     return out
 
 
+def _shrink(rows: list[dict], key: str) -> list[float]:
+    """Per-keypoint articulation slopes (one row per clip) -> SimConfig shrink factors: the median
+    over clips, in [0.2, 1] (1 where unmeasured)."""
+    a = np.array([r[key] for r in rows], float)
+    med = np.array([np.nanmedian(c) if np.isfinite(c).any() else 1.0 for c in a.T])
+    return [round(float(v), 2) for v in np.clip(med, 0.2, 1.0)]
+
+
 def overrides_toml(overrides: dict[str, object]) -> str:
     """The overrides as a ``[data.simulation]`` TOML table for a training config."""
     lines = ["[data.simulation]  # fitted by core.training.simulation.noise_fit"]
@@ -84,14 +100,20 @@ def fit_lm3d_noise(real: list[dict]) -> dict[str, object]:
     clip) -> SimConfig overrides of the simulated lm3d noise: the level from the torso's residual
     (+-20 % per window), per-keypoint factors, the low-pass that gives the measured autocorrelation
     5 frames apart (a Gaussian low-pass of sigma s correlates exp(-L^2 / 4 s^2) at lag L), the
-    per-window size error, and the per-window and per-frame rotations (per axis)."""
+    per-window size error, and the per-window and per-frame rotations (per axis); with the
+    landmarks' articulation slopes in the rows, ``lm3d_shrink`` and the noise left after it."""
     rows = [r for r in real if np.isfinite(r.get("lm3d_rot_deg", np.nan))]
     if not rows:
         raise ValueError("fit_lm3d_noise needs 3D-landmark residuals of at least one clip")
-    rms = np.nanmedian(np.array([r["lm3d_kp_rms"] for r in rows], float), axis=0)
+    shrink = all("lm3d_slope" in r and "lm3d_noise_rms" in r for r in rows)
+    rms = np.nanmedian(
+        np.array([r["lm3d_noise_rms" if shrink else "lm3d_kp_rms"] for r in rows], float), axis=0
+    )
     level = float(np.median(rms[_TORSO]))
     ac = float(np.clip(_median(rows, "lm3d_autocorr5"), 1e-3, 0.999))
+    extra = {"lm3d_shrink": _shrink(rows, "lm3d_slope")} if shrink else {}
     return {
+        **extra,
         "lm3d_noise": [round(0.8 * level, 4), round(1.2 * level, 4)],
         "lm3d_kp_factor": [round(float(f), 2) for f in rms / level],
         "lm3d_smooth": round(float(5.0 / np.sqrt(-4.0 * np.log(ac))), 2),

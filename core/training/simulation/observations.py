@@ -12,7 +12,7 @@ from ...cliff import box_from_keypoints
 from ...frames import project_points
 from ...geometry import axis_angle_to_matrix, matrix_to_6d
 from ...heading import body_angular_velocity
-from ...keypoint_layout import hip_centred
+from ...keypoint_layout import HIPS, hip_centred
 from .cameras import Intrinsics, ar1_noise, band_noise
 from .config import SimConfig
 
@@ -82,6 +82,16 @@ def _spans(
     return out
 
 
+def shrink_about_mean(x: np.ndarray, factor: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """x (T, K, D) with each keypoint's deviation from its mean over the frames ``ok`` (T, K) scaled
+    by ``factor`` (K,): a detector that keeps close to a mean pose under-states how far each limb
+    moves (SimConfig.kp_shrink, lm3d_shrink)."""
+    x = np.asarray(x, dtype=np.float64)
+    w = np.asarray(ok, dtype=np.float64)[..., None]
+    mean = (x * w).sum(0) / np.maximum(w.sum(0), 1.0)
+    return mean + np.asarray(factor, dtype=np.float64)[:, None] * (x - mean)
+
+
 def detect_keypoints(
     uv: np.ndarray,
     seen: np.ndarray,
@@ -96,8 +106,12 @@ def detect_keypoints(
     -> (kp (T, K, 3) pixels and conf, 0 where missing; frame_miss (T,) bool, frames the detector lost).
     Noise is per keypoint, proportional to the box size and heavier for face, wrists and feet;
     conf falls with the error; then dropout, occlusion spans, left/right swaps and lost frames.
+    With ``cfg.kp_shrink`` the keypoints first move less about the hips than the body does.
     """
     n, K = uv.shape[:2]
+    if cfg.kp_shrink is not None:
+        hips = 0.5 * (uv[:, HIPS[0]] + uv[:, HIPS[1]])[:, None]
+        uv = hips + shrink_about_mean(uv - hips, np.asarray(cfg.kp_shrink, dtype=np.float64), seen)
     size = np.maximum(box[:, 2], 1.0)[:, None, None]
     level = rng.uniform(*cfg.kp_noise)
     factor = (
@@ -192,7 +206,8 @@ def lm3d_cue(
 ) -> np.ndarray:
     """Body-relative 3D keypoints in C as a 3D-landmark detector gives them, and a flag -> (T, K*3 + 1).
 
-    ``R_cam^T kp3d`` centred on the hips' midpoint (as the front end's are), then a per-window size
+    ``R_cam^T kp3d`` centred on the hips' midpoint (as the front end's are), moved less about its
+    mean pose with ``lm3d_shrink``, then a per-window size
     error, a rotation of the whole skeleton (a per-window part and a slowly varying part) and
     per-keypoint noise (``lm3d_kp_factor`` x a per-window level, low-passed over ``lm3d_smooth``
     frames); flagged only on ``visible`` frames outside random gaps; all zeros for
@@ -203,6 +218,9 @@ def lm3d_cue(
     if rng.random() < cfg.p_lm3d_missing:
         return out
     rel = hip_centred(np.einsum("tji,tkj->tki", cam_R, kp3d_w))
+    if cfg.lm3d_shrink is not None:
+        seen = np.broadcast_to(np.asarray(visible, bool)[:, None], (n, K))
+        rel = shrink_about_mean(rel, np.asarray(cfg.lm3d_shrink, dtype=np.float64), seen)
     if cfg.lm3d_scale_std > 0:
         rel = rel * np.exp(rng.normal(0.0, cfg.lm3d_scale_std))
     if cfg.lm3d_rot_deg > 0 or cfg.lm3d_wander_deg > 0:
