@@ -40,8 +40,9 @@ HIPS: tuple[int, int] = (KEYPOINT_INDEX["left_hip"], KEYPOINT_INDEX["right_hip"]
 
 
 def hip_centred(kp: np.ndarray) -> np.ndarray:
-    """3D keypoints (..., 21, 3) less their hips' midpoint: the origin of a 3D-landmark detector's
-    output (BlazePose's world landmarks, the front end's lm3d)."""
+    """Keypoints (..., 21, D) less their hips' midpoint: the origin of a 3D-landmark detector's
+    output (BlazePose's world landmarks, the front end's lm3d), and of the 2D offsets whose
+    articulation the simulation shrinks (D = 2 pixels, 3 metres)."""
     kp = np.asarray(kp, dtype=np.float64)
     return kp - kp[..., list(HIPS), :].mean(axis=-2, keepdims=True)
 

@@ -37,9 +37,11 @@ import numpy as np
 from ..cliff import box_from_keypoints
 from ..errors import InputFormatError
 from ..import_options import ImportOptions
+from ..keypoint_layout import KEYPOINT_NAMES, hip_centred, keypoints_3d
 from ..model.onnx_runner import WatchRunner
 from ..model.predict import predict
 from ..result import Result, load_result, result_from_world
+from ..window_spec import WINDOW
 from .evaluate import COLUMNS, Row, _nanmean, evaluate_sequence, net_rate_step, score_results
 from .synthetic import default_rest_joints
 
@@ -213,10 +215,10 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     ac5 = lag_correlation(d.reshape(len(d), -1), 5)
     # how far the keypoints move about the hips per unit of true motion, on frames without a swap,
     # and the error left against the truth moved that little (the noise SimConfig adds on top)
-    hips = lambda k: k[..., :2] - 0.5 * (k[:, 11:12, :2] + k[:, 12:13, :2])  # noqa: E731
     steady = found & found[:, [11]] & found[:, [12]] & ~swapped[:, None]
-    slope = articulation_slope(hips(kp), hips(gt), steady)
-    moved = shrunk_truth(hips(gt), slope, steady) + (gt[..., :2] - hips(gt))
+    rel_gt = hip_centred(gt[..., :2])
+    slope = articulation_slope(hip_centred(kp[..., :2]), rel_gt, steady)
+    moved = shrunk_truth(rel_gt, slope, steady) + (gt[..., :2] - rel_gt)
     noise = np.where(found, np.linalg.norm(kp[..., :2] - moved, axis=-1) / size[:, None], np.nan)
     lm_ok = np.asarray(obs.get("lm3d_valid", np.zeros(len(kp), bool)), bool) & seen
     lm_res = lm3d_residuals(obs.get("lm3d", np.zeros(kp.shape)), lm_ok, truth)
@@ -250,21 +252,21 @@ def lag_correlation(x: np.ndarray, lag: int) -> np.ndarray:
     return np.where(den > 0, (a * b).sum(0) / np.maximum(den, 1e-300), np.nan)
 
 
-SLOPE_WINDOW = 120  # frames: the training windows' length, over which SimConfig's shrink takes its mean
-
-
-def _windows(T: int, window: int = SLOPE_WINDOW) -> list[np.ndarray]:
-    return np.array_split(np.arange(T), max(1, T // window))
+def _windows(T: int) -> list[np.ndarray]:
+    """Frame indices of T cut into windows of about the training windows' length (window_spec.WINDOW),
+    over which SimConfig's shrink takes its mean."""
+    return np.array_split(np.arange(T), max(1, T // WINDOW))
 
 
 def articulation_slope(x: np.ndarray, g: np.ndarray, ok: np.ndarray, similarity: bool = False) -> np.ndarray:
     """How far a detector moves each keypoint per unit of true motion: x, g (T, K, D) detected and
     true keypoints (already relative to the hips), ok (T, K) usable; in each window of about
-    ``SLOPE_WINDOW`` frames, the least-squares slope of x's deviation from its window mean on g's
+    ``window_spec.WINDOW`` frames, the least-squares slope of x's deviation from its window mean on g's
     (x fitted to g by one similarity transform per window first when ``similarity``: the 3D
     landmarks' own rotation and size) -> median over windows (K,); NaN where no window has half its
     frames usable. 1 is a detector that moves as far as the body, SimConfig.kp_shrink / lm3d_shrink
     below 1 one that stays closer to a mean pose."""
+    from ..training.simulation.observations import offsets_from_mean
     from .metrics import umeyama
 
     x, g, ok = np.asarray(x, float), np.asarray(g, float), np.asarray(ok, bool)
@@ -278,9 +280,7 @@ def articulation_slope(x: np.ndarray, g: np.ndarray, ok: np.ndarray, similarity:
             s, R, t = umeyama(gw[rows].reshape(1, -1, 3), xw[rows].reshape(1, -1, 3))
             xw = s[0] * np.einsum("ij,tkj->tki", R[0], xw) + t[0]
         n = okw.sum(0)
-        wt = okw[..., None].astype(float)
-        dx = (xw - (xw * wt).sum(0) / np.maximum(n, 1)[:, None]) * wt
-        dg = (gw - (gw * wt).sum(0) / np.maximum(n, 1)[:, None]) * wt
+        dx, dg = (offsets_from_mean(a, okw) * okw[..., None] for a in (xw, gw))
         den = (dg * dg).sum((0, 2))
         slopes.append(
             np.where((n >= len(w) / 2) & (den > 0), (dx * dg).sum((0, 2)) / np.maximum(den, 1e-12), np.nan)
@@ -306,7 +306,6 @@ def shrunk_truth(g: np.ndarray, slope: np.ndarray, ok: np.ndarray) -> np.ndarray
 def truth_landmarks(truth: Result) -> np.ndarray:
     """The truth's 21 keypoints in 3D relative to the hips' midpoint, in C: (T, 21, 3) metres, the
     frame of the front end's 3D landmarks (lm3d)."""
-    from ..keypoint_layout import hip_centred, keypoints_3d
     from ..skeleton import forward_kinematics
 
     scale = float(truth.body_scale)
@@ -327,7 +326,6 @@ def lm3d_residuals(lm3d: np.ndarray, ok: np.ndarray, truth: Result) -> dict[str,
     per unit of true motion (:func:`articulation_slope`, (21,)) and the per-keypoint RMS residual
     left against the truth moved that much less (``lm3d_noise_rms``, m, (21,))."""
     from ..geometry import matrix_to_axis_angle
-    from ..keypoint_layout import hip_centred
     from .metrics import umeyama
 
     ok = np.asarray(ok, bool)
@@ -452,7 +450,6 @@ def format_rendered_table(table: dict[str, dict[str, dict[str, float]]]) -> str:
 
 def format_residuals(real: list[dict], sim: list[dict]) -> str:
     """The front end's residuals on the benchmark next to the training simulation's on the same truth."""
-    from ..keypoint_layout import KEYPOINT_NAMES
 
     def med(rs: list[dict], k: str) -> float:
         return float(np.nanmedian([r[k] for r in rs]))

@@ -67,7 +67,7 @@ class SimConfig:
     kp_noise_frames: float = 0.0
     # None: the detector moves each keypoint as far as the body does; a tuple (21): each keypoint's
     # offset from the hips' midpoint moves that much of the true amount about its mean over the
-    # window (the front end's: 0.66-0.99, legs ~0.85 on the training renders; noise_fit fits it)
+    # window (the front end's, fitted on the training renders by noise_fit: 0.82-0.99)
     kp_shrink: tuple[float, ...] | None = None
     p_outlier: float = 0.01  # per keypoint and frame: a gross error
     outlier_std: float = 0.1  # of the box size

@@ -12,7 +12,7 @@ from ...cliff import box_from_keypoints
 from ...frames import project_points
 from ...geometry import axis_angle_to_matrix, matrix_to_6d
 from ...heading import body_angular_velocity
-from ...keypoint_layout import HIPS, hip_centred
+from ...keypoint_layout import hip_centred
 from .cameras import Intrinsics, ar1_noise, band_noise
 from .config import SimConfig
 
@@ -82,14 +82,19 @@ def _spans(
     return out
 
 
-def shrink_about_mean(x: np.ndarray, factor: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """x (T, K, D) with each keypoint's deviation from its mean over the frames ``ok`` (T, K) scaled
-    by ``factor`` (K,): a detector that keeps close to a mean pose under-states how far each limb
-    moves (SimConfig.kp_shrink, lm3d_shrink)."""
+def offsets_from_mean(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """x (T, K, D) less each keypoint's mean over the frames ``ok`` (T, K)."""
     x = np.asarray(x, dtype=np.float64)
     w = np.asarray(ok, dtype=np.float64)[..., None]
-    mean = (x * w).sum(0) / np.maximum(w.sum(0), 1.0)
-    return mean + np.asarray(factor, dtype=np.float64)[:, None] * (x - mean)
+    return x - (x * w).sum(0) / np.maximum(w.sum(0), 1.0)
+
+
+def shrink_about_mean(x: np.ndarray, factor: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """x (T, K, D) with each keypoint's offset from its mean over the frames ``ok`` (T, K) scaled
+    by ``factor`` (K,): a detector that keeps close to a mean pose under-states how far each limb
+    moves (SimConfig.kp_shrink, lm3d_shrink)."""
+    d = offsets_from_mean(x, ok)
+    return np.asarray(x, dtype=np.float64) + (np.asarray(factor, dtype=np.float64)[:, None] - 1.0) * d
 
 
 def detect_keypoints(
@@ -110,8 +115,8 @@ def detect_keypoints(
     """
     n, K = uv.shape[:2]
     if cfg.kp_shrink is not None:
-        hips = 0.5 * (uv[:, HIPS[0]] + uv[:, HIPS[1]])[:, None]
-        uv = hips + shrink_about_mean(uv - hips, np.asarray(cfg.kp_shrink, dtype=np.float64), seen)
+        rel = hip_centred(uv)
+        uv = (uv - rel) + shrink_about_mean(rel, np.asarray(cfg.kp_shrink, dtype=np.float64), seen)
     size = np.maximum(box[:, 2], 1.0)[:, None, None]
     level = rng.uniform(*cfg.kp_noise)
     factor = (
