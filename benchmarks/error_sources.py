@@ -5,7 +5,9 @@ observation, or one predicted quantity, replaced by the truth at a time.
 
 Inputs (the network runs again on each): the front end's observations as they are; without its 3D
 landmarks (lm3d); with every keypoint confidence set to 1; with the left/right swaps undone against
-the truth (arms and legs as two groups); the truth's 2D keypoints with the front end's 3D landmarks;
+the truth (arms and legs as two groups); with the front/back flips undone (the whole body's labels
+and its 3D landmarks mirrored back where the shoulders and hips are crossed); with the truth's
+camera rotation; the truth's 2D keypoints with the front end's 3D landmarks;
 the truth's 2D keypoints alone (the harness's "ground-truth 2D keypoints" row).
 Outputs (one prediction, then parts of the result replaced before scoring): the truth's pelvis
 path; its vertical or horizontal part; the truth's root orientation; the truth's local pose; the
@@ -50,6 +52,24 @@ def unswapped(kp: np.ndarray, truth_kp: np.ndarray) -> np.ndarray:
     return out
 
 
+def unflipped(obs: dict, truth: Result) -> dict:
+    """The observations with the front end's front/back flips (rendered.flipped_frames) undone:
+    the 2D labels mirrored back and the 3D landmarks mirrored back in depth."""
+    flipped, _ = rendered.flipped_frames(*rendered.crossed_pairs(obs, truth))
+    kp, lm = obs["kp2d"].copy(), np.asarray(obs["lm3d"], float).copy()
+    kp[flipped] = kp[flipped][:, MIRROR]
+    lm[flipped] = lm[flipped][:, MIRROR] * np.array([1.0, 1.0, -1.0])
+    return dict(obs, kp2d=kp, lm3d=lm)
+
+
+def true_camera_rotation(obs: dict, truth: Result) -> dict:
+    """The observations with the camera's frame-to-frame rotation (cam_dR) the truth's."""
+    R = np.asarray(truth.cam_R, float)
+    dR = np.broadcast_to(np.eye(3), R.shape).copy()
+    dR[:-1] = np.swapaxes(R[:-1], -1, -2) @ R[1:]
+    return dict(obs, cam_dR=dR)
+
+
 def input_variants(obs: dict, truth: Result) -> dict[str, dict]:
     truth_kp = np.asarray(truth.kp2d, float)
     no_lm = dict(obs, lm3d_valid=np.zeros_like(obs["lm3d_valid"]))
@@ -61,6 +81,8 @@ def input_variants(obs: dict, truth: Result) -> dict[str, dict]:
         "front end, no 3D landmarks": no_lm,
         "front end, confidences 1": dict(obs, kp2d=conf1),
         "front end, swaps undone": dict(obs, kp2d=unswapped(obs["kp2d"], truth_kp)),
+        "front end, front/back flips undone (2D and 3D landmarks)": unflipped(obs, truth),
+        "front end, true camera rotation": true_camera_rotation(obs, truth),
         "true 2D + front end's 3D landmarks": dict(gt, lm3d=obs["lm3d"], lm3d_valid=obs["lm3d_valid"]),
         "true 2D keypoints": gt,
     }
@@ -110,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", help="ONNX model (default: the bundled one)")
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--clips", type=int, default=0, help="only the first N clips (0 = all)")
+    ap.add_argument("--only", nargs="*", help="only the input variants whose names contain one of these")
     args = ap.parse_args(argv)
     runner = WatchRunner(args.model, threads=args.threads)
     rows: dict[tuple[str, str], list[list[float]]] = {}
@@ -121,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         group = "moving" if clip["protocol"] in rendered.MOVING else "static"
         k = slice(None, None, net_rate_step(float(truth.mocap_framerate)))
         for name, o in input_variants(obs, truth).items():
+            if args.only and name != "front end" and not any(x in name for x in args.only):
+                continue
             pred = rendered.predicted_result(o, runner, rendered.ROWS["WATCH full"])
             m = score_results(pred, truth)
             ok = (np.asarray(pred.valid) & np.asarray(truth.valid))[k]

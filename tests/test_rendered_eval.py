@@ -214,6 +214,55 @@ def test_the_fits_recover_how_far_the_simulated_detector_moves_the_limbs() -> No
     assert "kp_shrink" not in unfit  # rows from before the slope was measured fit as they did
 
 
+def test_the_fit_recovers_how_often_the_simulated_detector_flips_the_body_front_to_back() -> None:
+    from core.evaluation.rendered import detector_residuals, simulated_detector
+    from core.training.simulation import SimConfig
+    from core.training.simulation.noise_fit import fit_facing_flips, fit_noise
+
+    motion = _walk(240)
+    fits = {}
+    for side, off in (("front", [0.3, 0.0, 4.0]), ("back", [0.3, 0.0, -4.0])):
+        c = motion.pelvis_w + np.array(off)
+        c[:, 1] = -1.4
+        m, R, c = anchored(motion, look_at(c, motion.pelvis_w), c)
+        truth = truth_result(m, R, c, fov_to_focal(np.deg2rad(60.0), W), (W, H), "test")
+        plain = SimConfig(p_swap=0.0)
+        given = plain.replace(flip_share=(0.3, 0.3, 0.0, 0.0, 0.15, 0.15), flip_len=5.0)
+        real = [detector_residuals(simulated_detector(truth, s, given), truth) for s in range(8)]
+        none = [detector_residuals(simulated_detector(truth, s, plain), truth) for s in range(8)]
+        fits[side] = (fit_facing_flips(real), fit_facing_flips(none))
+        assert "flip_share" in fit_noise(real, none, plain)  # --fit-noise writes it
+    (front, front0), (back, back0) = fits["front"], fits["back"]
+    # these cameras see the walk from 10-40 deg (the first two bins) or from 150-180 (the last)
+    np.testing.assert_allclose(front["flip_share"][:2], 0.3, atol=0.08)
+    assert abs(back["flip_share"][5] - 0.15) < 0.05 and back["flip_share"][4] == 0.0
+    assert max(front0["flip_share"] + back0["flip_share"]) < 0.02  # noise alone is not read as a flip
+    assert 3.0 < front["flip_len"] < 6.5
+
+
+def test_the_fit_recovers_the_simulated_detectors_confidences() -> None:
+    from core.evaluation.rendered import detector_residuals, simulated_detector
+    from core.training.simulation import SimConfig
+    from core.training.simulation.noise_fit import fit_confidence, fit_noise
+
+    truth, _ = _truth(240)
+    q = np.tile(np.linspace(0.6, 1.0, 11), (21, 1))
+    q[7:11] = np.linspace(0.1, 0.95, 11)  # elbows and wrists: often unsure
+    rho = np.full(21, 0.1)
+    rho[7:11] = 0.5
+    plain = SimConfig(p_swap=0.0, occlusion_rate=0.0, p_frame_miss=0.0)
+    given = plain.replace(conf_quantiles=tuple(map(tuple, q)), conf_error_corr=tuple(rho), conf_smooth=4.0)
+    real = [detector_residuals(simulated_detector(truth, s, given), truth) for s in range(8)]
+    old = [detector_residuals(simulated_detector(truth, s, plain), truth) for s in range(8)]
+    fit = fit_confidence(real)
+    np.testing.assert_allclose(np.array(fit["conf_quantiles"])[:, 1:-1], q[:, 1:-1], atol=0.08)
+    assert abs(np.median(fit["conf_error_corr"][7:11]) - 0.5) < 0.15
+    assert np.median(fit["conf_error_corr"][11:]) < 0.25
+    # the old model ties the confidence closely to the error
+    assert np.median(fit_confidence(old)["conf_error_corr"]) > 0.35
+    assert "conf_quantiles" in fit_noise(real, old, plain)  # --fit-noise writes them
+
+
 def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets(small_benchmark) -> None:
     from core.cliff import weak_cam_to_translation
     from core.heading import yaw_angle

@@ -419,3 +419,61 @@ def test_correlated_keypoint_noise_lasts_as_long_as_configured():
         e = (kp[..., :2] - uv).reshape(T, -1)
         corr.append(np.mean([np.corrcoef(e[:-5, i], e[5:, i])[0, 1] for i in range(e.shape[1])]))
     assert corr[0] < 0.2 and abs(corr[1] - np.exp(-5 / 6)) < 0.08
+
+
+def test_front_back_flips_come_as_often_as_configured_by_view_and_mirror_both_cues():
+    from core.geometry import rot_y
+    from core.keypoint_layout import MIRROR
+    from core.training.simulation.cameras import Intrinsics
+    from core.training.simulation.observations import detect_keypoints, facing_flips, lm3d_cue, view_angle
+
+    # the body faces W's +Z; a camera looking down +Z sees its back, one turned about Y its face
+    body, cam = np.eye(3)[None], np.eye(3)[None]
+    assert view_angle(body, cam)[0] == pytest.approx(180.0)
+    assert view_angle(body, rot_y(np.pi)[None])[0] == pytest.approx(0.0, abs=1e-9)
+    assert view_angle(body, rot_y(np.pi / 2)[None])[0] == pytest.approx(90.0)
+    share, T = (0.2, 0.0, 0.0, 0.0, 0.0, 0.05), 40000
+    front = facing_flips(np.full(T, 10.0), np.random.default_rng(0), share, 4.0)
+    back = facing_flips(np.full(T, 170.0), np.random.default_rng(0), share, 4.0)
+    side = facing_flips(np.full(T, 100.0), np.random.default_rng(0), share, 4.0)
+    edges = np.diff(np.concatenate([[0], front.astype(int), [0]]))
+    assert abs(front.mean() - 0.2) < 0.02 and abs(back.mean() - 0.05) < 0.01 and not side.any()
+    assert abs(front.sum() / (edges == 1).sum() - 4.0) < 0.4  # runs of the mean length asked for
+    # a flipped frame carries every label on the other side, in 2D and in the 3D landmarks (mirrored in depth)
+    n, intr = 6, Intrinsics(1000.0, 1280, 720)
+    uv = np.tile(np.linspace([500.0, 200.0], [700.0, 600.0], 21)[None], (n, 1, 1))
+    box, seen = np.tile([600.0, 400.0, 400.0], (n, 1)), np.ones((n, 21), bool)
+    flipped = np.array([False, True, True, False, False, False])
+    exact = SimConfig.noise_free(p_frame_miss=0.0)
+    kp, _ = detect_keypoints(uv, seen, box, intr, np.random.default_rng(1), exact, flipped)
+    np.testing.assert_allclose(kp[1:3, :, :2], uv[1:3][:, MIRROR])
+    np.testing.assert_allclose(kp[~flipped, :, :2], uv[~flipped])
+    kp3d = np.random.default_rng(2).normal(0.0, 0.3, (n, 21, 3)) + [0.0, 0.0, 4.0]
+    plain = lm3d_cue(kp3d, np.tile(np.eye(3), (n, 1, 1)), np.ones(n, bool), np.random.default_rng(3), exact)
+    lm = lm3d_cue(
+        kp3d, np.tile(np.eye(3), (n, 1, 1)), np.ones(n, bool), np.random.default_rng(3), exact, flipped
+    )
+    rel, rel_flipped = plain[:, :-1].reshape(n, 21, 3), lm[:, :-1].reshape(n, 21, 3)
+    np.testing.assert_allclose(rel_flipped[1:3], rel[1:3][:, MIRROR] * [1.0, 1.0, -1.0], atol=1e-12)
+    np.testing.assert_allclose(rel_flipped[~flipped], rel[~flipped])
+
+
+def test_calibrated_confidences_follow_the_keypoints_distribution_and_the_error_as_weakly_as_asked():
+    from scipy.stats import spearmanr
+
+    from core.training.simulation.observations import CONF_LEVELS, calibrated_confidence
+
+    T, K = 20000, 3
+    q = np.array([np.linspace(0.2, 1.0, 11), np.full(11, 0.99), np.linspace(0.5, 0.9, 11)])
+    r = np.sqrt(-2.0 * np.log(np.random.default_rng(0).random((T, K))))  # Rayleigh: 2D unit Gaussian errors
+    cfg = SimConfig(conf_quantiles=tuple(map(tuple, q)), conf_error_corr=(0.6, 0.0, 0.0), conf_smooth=0.0)
+    conf = calibrated_confidence(r, np.random.default_rng(1), cfg)
+    for k in (0, 2):
+        np.testing.assert_allclose(np.quantile(conf[:, k], CONF_LEVELS[1:-1]), q[k, 1:-1], atol=0.02)
+    np.testing.assert_allclose(conf[:, 1], 0.99)
+    # a Gaussian copula of correlation rho has Spearman's correlation (6 / pi) asin(rho / 2)
+    assert abs(spearmanr(r[:, 0], conf[:, 0]).correlation + 6 / np.pi * np.arcsin(0.3)) < 0.03
+    assert abs(spearmanr(r[:, 2], conf[:, 2]).correlation) < 0.03
+    smooth = calibrated_confidence(r, np.random.default_rng(1), cfg.replace(conf_smooth=6.0))
+    ac5 = np.corrcoef(smooth[:-5, 2], smooth[5:, 2])[0, 1]
+    assert ac5 > 0.8 and np.corrcoef(conf[:-5, 2], conf[5:, 2])[0, 1] < 0.05

@@ -156,7 +156,14 @@ def simulated_detector(truth: Result, seed: int, cfg: Any = None) -> dict[str, n
     terms, for :func:`detector_residuals`."""
     from ..training.simulation.cameras import Intrinsics
     from ..training.simulation.config import SimConfig
-    from ..training.simulation.observations import detect_keypoints, gyro_angvel, lm3d_cue, true_boxes
+    from ..training.simulation.observations import (
+        detect_keypoints,
+        facing_flips,
+        gyro_angvel,
+        lm3d_cue,
+        true_boxes,
+        view_angle,
+    )
 
     cfg = cfg or SimConfig()
     rng = np.random.default_rng([seed, 7])
@@ -165,9 +172,14 @@ def simulated_detector(truth: Result, seed: int, cfg: Any = None) -> dict[str, n
     gt = np.asarray(truth.kp2d, float)
     seen = gt[..., 2] > 0
     box, ok = true_boxes(gt[..., :2], seen)
-    kp, _ = detect_keypoints(gt[..., :2], seen, box, intr, rng, cfg)
+    flipped = None
+    if cfg.flip_share is not None:
+        view = view_angle(truth.local_rotations()[:, 0], np.asarray(truth.cam_R, float))
+        flipped = facing_flips(view, rng, cfg.flip_share, cfg.flip_len)
+    kp, _ = detect_keypoints(gt[..., :2], seen, box, intr, rng, cfg, flipped)
     rel = truth_landmarks(truth)
-    lm = lm3d_cue(rel, np.broadcast_to(np.eye(3), (len(rel), 3, 3)), ok, rng, cfg.replace(p_lm3d_missing=0.0))
+    eye = np.broadcast_to(np.eye(3), (len(rel), 3, 3))
+    lm = lm3d_cue(rel, eye, ok, rng, cfg.replace(p_lm3d_missing=0.0), flipped)
     return {"kp2d": kp, "box": box, "person_valid": ok & np.asarray(truth.valid, bool),
             "lm3d": lm[:, :-1].reshape(rel.shape), "lm3d_valid": lm[:, -1] > 0,
             "cam_dR": gyro_angvel(np.asarray(truth.cam_R, float), rng, cfg)}  # fmt: skip
@@ -186,7 +198,6 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     the 3D landmarks' residuals (:func:`lm3d_residuals`).
     """
     from ..geometry import rotation_angle
-    from ..training.simulation.observations import SWAP_PAIRS
 
     kp, gt = np.asarray(obs["kp2d"], float), np.asarray(truth.kp2d, float)
     size = np.maximum(np.asarray(obs["box"], float)[:, 2], 1.0)
@@ -195,17 +206,12 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     found = inside & (kp[..., 2] > 0)
     err = np.linalg.norm(kp[..., :2] - gt[..., :2], axis=-1) / size[:, None]
     rel = np.where(found, err, np.nan)
-    a, b = SWAP_PAIRS[:, 0], SWAP_PAIRS[:, 1]
-    straight = err[:, a] + err[:, b]
-    crossed = (
-        np.linalg.norm(kp[:, a, :2] - gt[:, b, :2], axis=-1)
-        + np.linalg.norm(kp[:, b, :2] - gt[:, a, :2], axis=-1)
-    ) / size[:, None]
-    both = found[:, a] & found[:, b]
-    swapped = (both & (crossed < 0.5 * straight) & (straight > 0.05)).any(axis=1)
+    crossed_pair, both = crossed_pairs(obs, truth)
+    swapped = crossed_pair.any(axis=1)
+    flips = facing_flip_counts(crossed_pair, both, seen, truth)
     e, c = err[found], kp[..., 2][found]
-    rank = lambda x: np.argsort(np.argsort(x)).astype(float)  # noqa: E731
-    corr = float(np.corrcoef(rank(e), rank(c))[0, 1]) if e.size > 2 else float("nan")
+    corr = rank_correlation(e, c)
+    conf = confidence_residuals(kp[..., 2], err, found)
     R = np.asarray(truth.cam_R, float)
     dR_true = np.swapaxes(R[:-1], -1, -2) @ R[1:]
     cam_err = np.degrees(rotation_angle(np.swapaxes(np.asarray(obs["cam_dR"], float)[:-1], -1, -2) @ dR_true))
@@ -224,6 +230,8 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     lm_res = lm3d_residuals(obs.get("lm3d", np.zeros(kp.shape)), lm_ok, truth)
     return {
         **lm_res,
+        **flips,
+        **conf,
         "kp_error_over_box": np.nanmedian(rel, axis=0) if found.any() else np.full(gt.shape[1], np.nan),
         "kp_slope": slope,
         "kp_noise_over_box": np.nanmedian(noise, axis=0) if found.any() else np.full(gt.shape[1], np.nan),
@@ -233,6 +241,91 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
         "kp_autocorr5": float(np.nanmedian(ac5)) if np.isfinite(ac5).any() else float("nan"),
         "person_found": float(np.asarray(obs["person_valid"], bool)[np.asarray(truth.valid, bool)].mean()),
         "cam_rot_err_deg": float(np.median(cam_err)) if cam_err.size else float("nan"),
+    }
+
+
+def rank_correlation(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation of two 1-D arrays (NaN for fewer than 3 values)."""
+    if x.size < 3:
+        return float("nan")
+    rank = lambda v: np.argsort(np.argsort(v)).astype(float)  # noqa: E731
+    return float(np.corrcoef(rank(x), rank(y))[0, 1])
+
+
+def confidence_residuals(
+    conf: np.ndarray, err: np.ndarray, found: np.ndarray
+) -> dict[str, np.ndarray | float]:
+    """The front end's keypoint confidences in the simulation's terms: conf, err (T, K) (error over
+    the box size), found (T, K) -> per keypoint the quantiles at observations.CONF_LEVELS (K, 11),
+    the rank correlation with the error (K,), and the confidences' autocorrelation 5 frames apart
+    (median over keypoints)."""
+    from ..training.simulation.observations import CONF_LEVELS
+
+    K = conf.shape[1]
+    q = np.full((K, len(CONF_LEVELS)), np.nan)
+    corr = np.full(K, np.nan)
+    for k in range(K):
+        f = found[:, k]
+        if f.sum() >= 3:
+            q[k] = np.quantile(conf[f, k], CONF_LEVELS)
+            corr[k] = rank_correlation(err[f, k], conf[f, k])
+    ac = lag_correlation(np.where(found, conf, np.nan), 5)
+    return {
+        "conf_quantiles": q,
+        "conf_rank_corr_kp": corr,
+        "conf_autocorr5": float(np.nanmedian(ac)) if np.isfinite(ac).any() else float("nan"),
+    }
+
+
+def crossed_pairs(obs: dict[str, np.ndarray], truth: Result) -> tuple[np.ndarray, np.ndarray]:
+    """Left/right pairs (observations.SWAP_PAIRS) the front end swapped: (crossed, both) (T, 10)
+    bool, the pair's keypoints fit the truth's at least 2x better swapped (and are > 5 % of the box
+    off as labelled), and both keypoints of the pair found on a frame with the person in view."""
+    from ..training.simulation.observations import SWAP_PAIRS
+
+    kp, gt = np.asarray(obs["kp2d"], float), np.asarray(truth.kp2d, float)
+    size = np.maximum(np.asarray(obs["box"], float)[:, 2], 1.0)[:, None]
+    seen = np.asarray(obs["person_valid"], bool) & np.asarray(truth.valid, bool)
+    found = (gt[..., 2] > 0) & seen[:, None] & (kp[..., 2] > 0)
+    a, b = SWAP_PAIRS[:, 0], SWAP_PAIRS[:, 1]
+    off = lambda i, j: np.linalg.norm(kp[:, i, :2] - gt[:, j, :2], axis=-1) / size  # noqa: E731
+    straight, crossed = off(a, a) + off(b, b), off(a, b) + off(b, a)
+    both = found[:, a] & found[:, b]
+    return both & (crossed < 0.5 * straight) & (straight > 0.05), both
+
+
+def flipped_frames(crossed: np.ndarray, both: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(flipped, measured) (T,) bool from :func:`crossed_pairs`: the front end took the body for
+    its mirror image (the shoulders and the hips both crossed), and frames where it could tell."""
+    from ..training.simulation.observations import SWAP_PAIRS
+
+    pairs = [int(np.flatnonzero(SWAP_PAIRS[:, 0] == k)[0]) for k in (5, 11)]  # shoulders, hips
+    measured = both[:, pairs].all(axis=1)
+    return measured & crossed[:, pairs].all(axis=1), measured
+
+
+def facing_flip_counts(
+    crossed: np.ndarray, both: np.ndarray, seen: np.ndarray, truth: Result
+) -> dict[str, np.ndarray | float]:
+    """How often the front end takes the body for its mirror image, by view.
+
+    crossed, both: :func:`crossed_pairs`; seen (T,) frames with the person in view.
+    -> per bin of observations.FLIP_BIN_DEG of the true view (observations.view_angle) the frames
+    where :func:`flipped_frames` could tell and the flipped ones among them, and the flipped runs'
+    count and frames (noise_fit sums them over clips)."""
+    from ..training.simulation.observations import FLIP_BIN_DEG, view_angle
+
+    flipped, measured = flipped_frames(crossed, both)
+    measured, flipped = measured & seen, flipped & seen
+    view = view_angle(truth.local_rotations()[:, 0], np.asarray(truth.cam_R, float))
+    nbins = int(round(180.0 / FLIP_BIN_DEG))
+    b = np.clip((view // FLIP_BIN_DEG).astype(int), 0, nbins - 1)
+    edges = np.diff(np.concatenate([[0], flipped.astype(int), [0]]))
+    return {
+        "flip_measured_by_view": np.bincount(b[measured], minlength=nbins).astype(float),
+        "flip_frames_by_view": np.bincount(b[flipped], minlength=nbins).astype(float),
+        "flip_runs": float((edges == 1).sum()),
+        "flip_run_frames": float(flipped.sum()),
     }
 
 
@@ -465,6 +558,19 @@ def format_residuals(real: list[dict], sim: list[dict]) -> str:
                      ("lm3d_wander_deg", "3D landmarks: rotation per frame about it, deg"),
                      ("lm3d_autocorr5", "3D landmarks: residual's autocorrelation at 5 frames")):  # fmt: skip
         lines.append(f"| {label} | {med(real, k):.4f} | {med(sim, k):.4f} |")
+    if all("flip_frames_by_view" in r for r in real + sim):
+        from ..training.simulation.noise_fit import fit_facing_flips
+        from ..training.simulation.observations import FLIP_BIN_DEG
+
+        fr, fs = fit_facing_flips(real), fit_facing_flips(sim)
+        for i, (a, b) in enumerate(zip(fr["flip_share"], fs["flip_share"])):
+            lo = int(i * FLIP_BIN_DEG)
+            lines.append(
+                f"| body flipped front to back, view {lo}-{lo + int(FLIP_BIN_DEG)} deg (all clips) | {a:.4f} | {b:.4f} |"
+            )
+        lines.append(
+            f"| body flipped front to back: mean run, frames | {fr['flip_len']:.2f} | {fs['flip_len']:.2f} |"
+        )
     for key, label in (("kp_error_over_box", "error / box size"), ("kp_slope", "articulation slope (2D)"),
                        ("lm3d_kp_rms", "3D landmark residual, m"), ("lm3d_slope", "articulation slope (3D landmarks)")):  # fmt: skip
         per_kp = [np.nanmedian(np.array([r[key] for r in rs], float), axis=0) for rs in (real, sim)]

@@ -69,6 +69,14 @@ class SimConfig:
     # offset from the hips' midpoint moves that much of the true amount about its mean over the
     # window (the front end's, fitted on the training renders by noise_fit: 0.82-0.99)
     kp_shrink: tuple[float, ...] | None = None
+    # None: conf = 0.95 - 3 x error / box size (+-0.04), closely tied to the error; tuples: the front
+    # end's per-keypoint confidences (21 x CONF_LEVELS quantiles; BlazePose's are ~1 on the face and
+    # torso, 0.7-0.85 median with a tenth under 0.15 on elbows and wrists), tied to the error by a
+    # Gaussian copula of correlation conf_error_corr (21) and smooth over conf_smooth frames
+    # (observations.calibrated_confidence; fitted by noise_fit.fit_confidence)
+    conf_quantiles: tuple[tuple[float, ...], ...] | None = None
+    conf_error_corr: tuple[float, ...] | None = None
+    conf_smooth: float = 6.0
     p_outlier: float = 0.01  # per keypoint and frame: a gross error
     outlier_std: float = 0.1  # of the box size
     kp_dropout: Range = (0.0, 0.05)  # per keypoint and frame: conf 0
@@ -76,6 +84,12 @@ class SimConfig:
     occlusion_len: Range = (5, 45)  # frames
     p_swap: float = 0.2  # per window: left/right swap spans
     swap_len: Range = (1, 6)
+    # None: no front/back confusion; a tuple: per 30-deg bin of the view (0 = facing the camera, 180 =
+    # facing away), the share of frames on which the detector takes the body for its mirror image,
+    # 2D labels and 3D landmarks together (observations.facing_flips; the front end's: 10-19 % seen
+    # from the front or the back, ~1 % from the side, fitted by noise_fit)
+    flip_share: tuple[float, ...] | None = None
+    flip_len: float = 3.0  # mean run length of a flip, frames
     p_frame_miss: float = 0.01  # per frame: the detector misses the person (all conf 0)
     box_jitter_centre: float = 0.02  # std of the box centre error, fraction of the box size
     box_jitter_scale: float = 0.04  # std of the log box size error

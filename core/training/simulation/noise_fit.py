@@ -11,7 +11,10 @@ the two sets into SimConfig overrides, each a ratio of measured to simulated:
 - dropped keypoints (conf 0 while in the picture): kp_dropout scaled by real / simulated share;
 - how long an error lasts: kp_noise_frames from the measured autocorrelation 5 frames apart;
 - how far the keypoints move about the hips per unit of true motion (kp_shrink; the noise factors
-  are then fitted on what is left).
+  are then fitted on what is left);
+- how often, by view, the detector takes the body for its mirror image (flip_share, flip_len);
+- the confidences' own distribution per keypoint and how weakly they follow the error
+  (conf_quantiles, conf_error_corr, conf_smooth).
 
 :func:`fit_lm3d_noise` fits the 3D landmarks' noise from the front end's residuals alone: the
 simulated lm3d noise model has no counterpart to scale (stage 4 used 1-4 cm of white noise).
@@ -63,6 +66,11 @@ def fit_noise(real: list[dict], sim: list[dict], cfg: SimConfig | None = None) -
         out["p_swap"] = round(float(min(p, 1.0)), 3)
         out["swap_len"] = [int(length[0]), int(length[1])]
 
+    if all("flip_frames_by_view" in r for r in real):
+        out.update(fit_facing_flips(real))
+    if all("conf_quantiles" in r for r in real):
+        out.update(fit_confidence(real))
+
     ac = _median(real, "kp_autocorr5") if all("kp_autocorr5" in r for r in real) else float("nan")
     if np.isfinite(ac):  # exp(-5 / frames) = the measured correlation 5 frames apart
         out["kp_noise_frames"] = round(float(-5.0 / np.log(np.clip(ac, 0.01, 0.99))), 1)
@@ -72,6 +80,37 @@ def fit_noise(real: list[dict], sim: list[dict], cfg: SimConfig | None = None) -
         k = m_real / m_sim
         out["kp_dropout"] = [round(float(cfg.kp_dropout[0] * k), 4), round(float(cfg.kp_dropout[1] * k), 4)]
     return out
+
+
+def fit_facing_flips(real: list[dict]) -> dict[str, object]:
+    """The front end's front/back confusions (rows of rendered.facing_flip_counts, one per clip) ->
+    ``flip_share`` (the flipped share of measured frames per view bin, over all clips) and
+    ``flip_len`` (mean run length); the simulation has no counterpart to scale."""
+    frames = np.sum([r["flip_frames_by_view"] for r in real], axis=0)
+    measured = np.sum([r["flip_measured_by_view"] for r in real], axis=0)
+    share = np.where(measured > 0, frames / np.maximum(measured, 1.0), 0.0)
+    runs = float(sum(r["flip_runs"] for r in real))
+    length = float(sum(r["flip_run_frames"] for r in real)) / runs if runs > 0 else 1.0
+    return {"flip_share": [round(float(v), 3) for v in share], "flip_len": round(max(length, 1.0), 2)}
+
+
+def fit_confidence(real: list[dict]) -> dict[str, object]:
+    """The front end's keypoint confidences (rows of rendered.confidence_residuals, one per clip)
+    -> ``conf_quantiles`` (per keypoint, the median over clips of each quantile), ``conf_error_corr``
+    (the Gaussian copula's correlation that gives the median measured rank correlation with the
+    error: rho = 2 sin(pi |r_s| / 6)) and ``conf_smooth`` (the low-pass that gives the measured
+    autocorrelation 5 frames apart, exp(-25 / 4 s^2))."""
+    q = np.nanmedian(np.array([r["conf_quantiles"] for r in real], float), axis=0)
+    q = np.where(np.isfinite(q), q, 1.0)
+    q = np.maximum.accumulate(np.clip(q, 0.01, 1.0), axis=1)  # a quantile function does not fall
+    rs = np.nanmedian(np.array([r["conf_rank_corr_kp"] for r in real], float), axis=0)
+    rho = np.where(np.isfinite(rs) & (rs < 0), 2.0 * np.sin(np.pi * np.abs(rs) / 6.0), 0.0)
+    ac = float(np.clip(_median(real, "conf_autocorr5"), 1e-3, 0.999))
+    return {
+        "conf_quantiles": [[round(float(v), 3) for v in row] for row in q],
+        "conf_error_corr": [round(float(v), 3) for v in np.clip(rho, 0.0, 0.95)],
+        "conf_smooth": round(float(5.0 / np.sqrt(-4.0 * np.log(ac))), 2),
+    }
 
 
 def _shrink(rows: list[dict], key: str) -> list[float]:

@@ -12,7 +12,7 @@ from ...cliff import box_from_keypoints
 from ...frames import project_points
 from ...geometry import axis_angle_to_matrix, matrix_to_6d
 from ...heading import body_angular_velocity
-from ...keypoint_layout import hip_centred
+from ...keypoint_layout import MIRROR, hip_centred
 from .cameras import Intrinsics, ar1_noise, band_noise
 from .config import SimConfig
 
@@ -25,6 +25,8 @@ SWAP_PAIRS = np.array(
     [(1, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, 12), (13, 14), (15, 16), (17, 18), (19, 20)]
 )
 LEG_PAIRS = SWAP_PAIRS[5:]
+FLIP_BIN_DEG = 30.0  # width of SimConfig.flip_share's view bins
+CONF_LEVELS = np.linspace(0.0, 1.0, 11)  # the quantile levels of SimConfig.conf_quantiles
 OCCLUSION_GROUPS: tuple[tuple[int, ...], ...] = (
     (0, 1, 2, 3, 4),  # face (turned away, hat)
     (5, 7, 9),  # left arm
@@ -104,6 +106,7 @@ def detect_keypoints(
     intr: Intrinsics,
     rng: np.random.Generator,
     cfg: SimConfig,
+    flipped: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """A 2D detector's output from the true pixels.
 
@@ -112,6 +115,7 @@ def detect_keypoints(
     Noise is per keypoint, proportional to the box size and heavier for face, wrists and feet;
     conf falls with the error; then dropout, occlusion spans, left/right swaps and lost frames.
     With ``cfg.kp_shrink`` the keypoints first move less about the hips than the body does.
+    ``flipped`` (T,) bool: frames whose labels are all left/right swapped (:func:`facing_flips`).
     """
     n, K = uv.shape[:2]
     if cfg.kp_shrink is not None:
@@ -131,9 +135,14 @@ def detect_keypoints(
         gross = rng.random((n, K)) < cfg.p_outlier
         err = err + gross[..., None] * rng.normal(0.0, cfg.outlier_std, (n, K, 2)) * size
     xy = uv + err
-    rel = np.linalg.norm(err, axis=-1) / size[..., 0]
-    conf = np.clip(0.95 - 3.0 * rel + rng.normal(0.0, 0.04, (n, K)) * (level > 0), 0.05, 1.0)
+    if cfg.conf_quantiles is not None:
+        conf = calibrated_confidence(np.linalg.norm(err, axis=-1) / sigma[..., 0].clip(1e-9), rng, cfg)
+    else:
+        rel = np.linalg.norm(err, axis=-1) / size[..., 0]
+        conf = np.clip(0.95 - 3.0 * rel + rng.normal(0.0, 0.04, (n, K)) * (level > 0), 0.05, 1.0)
     conf = np.where(seen, conf, 0.0)
+    if flipped is not None and np.any(flipped):
+        xy[flipped], conf[flipped] = xy[flipped][:, MIRROR], conf[flipped][:, MIRROR]
     # occluded joints: half of the spans are dropped, half guessed with low confidence
     for a, b in _spans(rng, n, cfg.occlusion_rate, cfg.occlusion_len):
         group = list(OCCLUSION_GROUPS[int(rng.integers(len(OCCLUSION_GROUPS)))])
@@ -157,6 +166,64 @@ def detect_keypoints(
     conf[frame_miss] = 0.0
     kp = np.concatenate([np.where(conf[..., None] > 0, xy, 0.0), conf[..., None]], axis=-1)
     return kp, frame_miss
+
+
+def calibrated_confidence(r: np.ndarray, rng: np.random.Generator, cfg: SimConfig) -> np.ndarray:
+    """Confidences (T, K) as the front end's: each keypoint's own distribution
+    (``cfg.conf_quantiles``), tied to the error by a Gaussian copula.
+
+    r (T, K): each keypoint's error over its noise's std (Rayleigh for the 2D Gaussian noise; a
+    gross error is far out). Its normal score z_e = Phi^-1(1 - exp(-r^2 / 2)) and a smooth
+    unit noise n (``cfg.conf_smooth`` frames) give z = -rho z_e + sqrt(1 - rho^2) n per keypoint
+    (rho = ``cfg.conf_error_corr``, 0.3 where None); the confidence is the keypoint's quantile at
+    Phi(z), so a large error tends to a low confidence, as weakly as the front end's does.
+    """
+    from scipy.special import ndtr, ndtri
+
+    n, K = r.shape
+    q = np.asarray(cfg.conf_quantiles, dtype=np.float64).reshape(K, len(CONF_LEVELS))
+    rho = np.full(K, 0.3) if cfg.conf_error_corr is None else np.asarray(cfg.conf_error_corr, float)
+    u = np.clip(1.0 - np.exp(-0.5 * np.asarray(r, dtype=np.float64) ** 2), 1e-6, 1.0 - 1e-6)
+    z = -rho * ndtri(u) + np.sqrt(1.0 - rho**2) * band_noise(rng, (n, K), cfg.conf_smooth)
+    p = ndtr(z)
+    conf = np.stack([np.interp(p[:, k], CONF_LEVELS, q[k]) for k in range(K)], axis=1)
+    return np.clip(conf, 0.01, 1.0)  # 0 means missing
+
+
+def view_angle(R_hw: np.ndarray, cam_R: np.ndarray) -> np.ndarray:
+    """Degrees (T,) in [0, 180] between the way the body faces and the way to the camera, about the
+    camera's vertical: 0 facing the camera, 180 facing away. R_hw, cam_R (T, 3, 3)."""
+    fwd = np.einsum("tji,tj->ti", cam_R, np.asarray(R_hw)[:, :, 2])  # the body's Z in C
+    return np.degrees(np.arctan2(np.abs(fwd[:, 0]), -fwd[:, 2]))
+
+
+def facing_flips(
+    view_deg: np.ndarray, rng: np.random.Generator, share: tuple[float, ...], mean_len: float
+) -> np.ndarray:
+    """Frames (T,) bool on which the detector takes the body for its mirror image: seen from the
+    front or the back, BlazePose labels a body facing away as one facing the camera (and the other
+    way round): all left/right labels swapped, its 3D landmarks mirrored in depth with them.
+
+    ``share[i]``: the share of frames flipped with the view (:func:`view_angle`) in bin i of
+    ``FLIP_BIN_DEG``; runs start with the hazard that gives that share for runs of geometric
+    length with mean ``mean_len`` frames. The draws do not depend on the view (same rng use).
+    """
+    share = np.asarray(share, dtype=np.float64)
+    T = len(view_deg)
+    s = share[np.clip((np.asarray(view_deg) // FLIP_BIN_DEG).astype(int), 0, len(share) - 1)]
+    mean_len = max(float(mean_len), 1.0)
+    hazard = s / (mean_len * np.maximum(1.0 - s, 1e-3))
+    start = rng.random(T) < hazard
+    length = rng.geometric(1.0 / mean_len, T)
+    out = np.zeros(T, dtype=bool)
+    t = 0
+    while t < T:
+        if start[t]:
+            out[t : t + length[t]] = True
+            t += int(length[t])
+        else:
+            t += 1
+    return out
 
 
 def gyro_angvel(cam_R: np.ndarray, rng: np.random.Generator, cfg: SimConfig) -> np.ndarray:
@@ -208,11 +275,13 @@ def lm3d_cue(
     visible: np.ndarray,
     rng: np.random.Generator,
     cfg: SimConfig,
+    flipped: np.ndarray | None = None,
 ) -> np.ndarray:
     """Body-relative 3D keypoints in C as a 3D-landmark detector gives them, and a flag -> (T, K*3 + 1).
 
-    ``R_cam^T kp3d`` centred on the hips' midpoint (as the front end's are), moved less about its
-    mean pose with ``lm3d_shrink``, then a per-window size
+    ``R_cam^T kp3d`` centred on the hips' midpoint (as the front end's are), on ``flipped`` frames
+    (T,) the body's mirror image in depth with left and right swapped (:func:`facing_flips`), moved
+    less about its mean pose with ``lm3d_shrink``, then a per-window size
     error, a rotation of the whole skeleton (a per-window part and a slowly varying part) and
     per-keypoint noise (``lm3d_kp_factor`` x a per-window level, low-passed over ``lm3d_smooth``
     frames); flagged only on ``visible`` frames outside random gaps; all zeros for
@@ -223,6 +292,8 @@ def lm3d_cue(
     if rng.random() < cfg.p_lm3d_missing:
         return out
     rel = hip_centred(np.einsum("tji,tkj->tki", cam_R, kp3d_w))
+    if flipped is not None and np.any(flipped):
+        rel[flipped] = rel[flipped][:, MIRROR] * np.array([1.0, 1.0, -1.0])
     if cfg.lm3d_shrink is not None:
         seen = np.broadcast_to(np.asarray(visible, bool)[:, None], (n, K))
         rel = shrink_about_mean(rel, np.asarray(cfg.lm3d_shrink, dtype=np.float64), seen)

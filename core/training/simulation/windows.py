@@ -34,12 +34,14 @@ from .motion import Motion, MotionClip, check_clip, clip_kind
 from .observations import (
     angvel_6d,
     detect_keypoints,
+    facing_flips,
     gyro_angvel,
     in_image,
     jitter_boxes,
     lm3d_cue,
     project_keypoints,
     true_boxes,
+    view_angle,
     vo_direction,
 )
 from .targets import build_targets
@@ -186,7 +188,10 @@ def _observe(
     depth = np.einsum("ti,ti->t", cam_R[:, :, 2], pelvis - cam_t)
     visible = box_ok & (seen.sum(-1) >= cfg.min_visible_kp) & (depth > cfg.min_depth)
     box = np.where(visible[:, None], jitter_boxes(box_true, rng, cfg), 0.0)
-    kp_px, _ = detect_keypoints(uv, seen, box_true, intr, rng, cfg)
+    flipped = None
+    if cfg.flip_share is not None:
+        flipped = facing_flips(view_angle(local_rot[:, 0], cam_R), rng, cfg.flip_share, cfg.flip_len)
+    kp_px, _ = detect_keypoints(uv, seen, box_true, intr, rng, cfg, flipped)
 
     targets = build_targets(local_rot, pelvis, joints, cam_R, cam_t, box, visible, intr.focal_px,
                             intr.image_size, motion.body_scale, cfg.fps, cfg.contact_speed)  # fmt: skip
@@ -199,7 +204,7 @@ def _observe(
         "bbox": bbox,
         "cam_angvel": angvel_6d(gyro_angvel(cam_R, rng, cfg)),
         "cam_vel": vo_direction(cam_t, cam_R, rng, cfg),
-        "lm3d": lm3d_cue(kp3d, cam_R, visible, rng, cfg),
+        "lm3d": lm3d_cue(kp3d, cam_R, visible, rng, cfg, flipped),
     }
     targets["kp2d_px"] = uv
     targets["box"] = box
