@@ -113,7 +113,8 @@ def detect_keypoints(
     uv (T, K, 2) true pixels, seen (T, K) in view, box (T, 3) true boxes
     -> (kp (T, K, 3) pixels and conf, 0 where missing; frame_miss (T,) bool, frames the detector lost).
     Noise is per keypoint, proportional to the box size and heavier for face, wrists and feet;
-    conf falls with the error; then dropout, occlusion spans, left/right swaps and lost frames.
+    conf falls with the error (as weakly as the front end's with ``cfg.conf_quantiles``:
+    :func:`calibrated_confidence`); then dropout, occlusion spans, left/right swaps and lost frames.
     With ``cfg.kp_shrink`` the keypoints first move less about the hips than the body does.
     ``flipped`` (T,) bool: frames whose labels are all left/right swapped (:func:`facing_flips`).
     """
