@@ -32,7 +32,7 @@ from core.evaluation import rendered  # noqa: E402
 from core.evaluation.evaluate import net_rate_step, score_results  # noqa: E402
 from core.evaluation.metrics import w_mpjpe  # noqa: E402
 from core.evaluation.synthetic import default_rest_joints  # noqa: E402
-from core.keypoint_layout import MIRROR  # noqa: E402
+from core.keypoint_layout import MIRROR, depth_mirrored  # noqa: E402
 from core.model.onnx_runner import WatchRunner  # noqa: E402
 from core.result import Result, load_result  # noqa: E402
 from core.skeleton import forward_kinematics  # noqa: E402
@@ -58,7 +58,7 @@ def unflipped(obs: dict, truth: Result) -> dict:
     flipped, _ = rendered.flipped_frames(*rendered.crossed_pairs(obs, truth))
     kp, lm = obs["kp2d"].copy(), np.asarray(obs["lm3d"], float).copy()
     kp[flipped] = kp[flipped][:, MIRROR]
-    lm[flipped] = lm[flipped][:, MIRROR] * np.array([1.0, 1.0, -1.0])
+    lm[flipped] = depth_mirrored(lm[flipped])
     return dict(obs, kp2d=kp, lm3d=lm)
 
 

@@ -51,6 +51,13 @@ def hip_centred(kp: np.ndarray) -> np.ndarray:
 MIRROR: np.ndarray = np.array([KEYPOINT_INDEX[_swap_side(n)] for n in KEYPOINT_NAMES], dtype=np.int64)
 
 
+def depth_mirrored(rel: np.ndarray) -> np.ndarray:
+    """Hip-centred 3D keypoints in C (..., 21, 3) -> the body's mirror image in depth with left and
+    right relabelled: what a detector that takes a body facing away for one facing the camera
+    reports (the same picture). Its own inverse."""
+    return np.asarray(rel, dtype=np.float64)[..., MIRROR, :] * np.array([1.0, 1.0, -1.0])
+
+
 def __getattr__(name: str) -> np.ndarray:
     # KEYPOINT_OFFSET lives in the default body asset; read it on first use so that the build
     # script can import this module before the asset exists.

@@ -158,11 +158,10 @@ def simulated_detector(truth: Result, seed: int, cfg: Any = None) -> dict[str, n
     from ..training.simulation.config import SimConfig
     from ..training.simulation.observations import (
         detect_keypoints,
-        facing_flips,
         gyro_angvel,
         lm3d_cue,
+        simulated_flips,
         true_boxes,
-        view_angle,
     )
 
     cfg = cfg or SimConfig()
@@ -172,10 +171,7 @@ def simulated_detector(truth: Result, seed: int, cfg: Any = None) -> dict[str, n
     gt = np.asarray(truth.kp2d, float)
     seen = gt[..., 2] > 0
     box, ok = true_boxes(gt[..., :2], seen)
-    flipped = None
-    if cfg.flip_share is not None:
-        view = view_angle(truth.local_rotations()[:, 0], np.asarray(truth.cam_R, float))
-        flipped = facing_flips(view, rng, cfg.flip_share, cfg.flip_len)
+    flipped = simulated_flips(truth.local_rotations()[:, 0], np.asarray(truth.cam_R, float), rng, cfg)
     kp, _ = detect_keypoints(gt[..., :2], seen, box, intr, rng, cfg, flipped)
     rel = truth_landmarks(truth)
     eye = np.broadcast_to(np.eye(3), (len(rel), 3, 3))
@@ -313,13 +309,13 @@ def facing_flip_counts(
     -> per bin of observations.FLIP_BIN_DEG of the true view (observations.view_angle) the frames
     where :func:`flipped_frames` could tell and the flipped ones among them, and the flipped runs'
     count and frames (noise_fit sums them over clips)."""
-    from ..training.simulation.observations import FLIP_BIN_DEG, view_angle
+    from ..training.simulation.observations import FLIP_BIN_DEG, view_angle, view_bins
 
     flipped, measured = flipped_frames(crossed, both)
     measured, flipped = measured & seen, flipped & seen
     view = view_angle(truth.local_rotations()[:, 0], np.asarray(truth.cam_R, float))
     nbins = int(round(180.0 / FLIP_BIN_DEG))
-    b = np.clip((view // FLIP_BIN_DEG).astype(int), 0, nbins - 1)
+    b = view_bins(view, nbins)
     edges = np.diff(np.concatenate([[0], flipped.astype(int), [0]]))
     return {
         "flip_measured_by_view": np.bincount(b[measured], minlength=nbins).astype(float),

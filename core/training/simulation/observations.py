@@ -12,7 +12,7 @@ from ...cliff import box_from_keypoints
 from ...frames import project_points
 from ...geometry import axis_angle_to_matrix, matrix_to_6d
 from ...heading import body_angular_velocity
-from ...keypoint_layout import MIRROR, hip_centred
+from ...keypoint_layout import MIRROR, depth_mirrored, hip_centred
 from .cameras import Intrinsics, ar1_noise, band_noise
 from .config import SimConfig
 
@@ -198,6 +198,21 @@ def view_angle(R_hw: np.ndarray, cam_R: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(np.abs(fwd[:, 0]), -fwd[:, 2]))
 
 
+def view_bins(view_deg: np.ndarray, nbins: int) -> np.ndarray:
+    """Index (T,) of each view's ``FLIP_BIN_DEG`` bin, the last bin taking 180 deg itself."""
+    return np.clip((np.asarray(view_deg) // FLIP_BIN_DEG).astype(int), 0, nbins - 1)
+
+
+def simulated_flips(
+    R_hw: np.ndarray, cam_R: np.ndarray, rng: np.random.Generator, cfg: SimConfig
+) -> np.ndarray | None:
+    """The frames (T,) the simulated detector flips front to back for a body turned R_hw (T, 3, 3)
+    before a camera cam_R (T, 3, 3), or None (no rng used) when ``cfg.flip_share`` is None."""
+    if cfg.flip_share is None:
+        return None
+    return facing_flips(view_angle(R_hw, cam_R), rng, cfg.flip_share, cfg.flip_len)
+
+
 def facing_flips(
     view_deg: np.ndarray, rng: np.random.Generator, share: tuple[float, ...], mean_len: float
 ) -> np.ndarray:
@@ -211,7 +226,7 @@ def facing_flips(
     """
     share = np.asarray(share, dtype=np.float64)
     T = len(view_deg)
-    s = share[np.clip((np.asarray(view_deg) // FLIP_BIN_DEG).astype(int), 0, len(share) - 1)]
+    s = share[view_bins(view_deg, len(share))]
     mean_len = max(float(mean_len), 1.0)
     hazard = s / (mean_len * np.maximum(1.0 - s, 1e-3))
     start = rng.random(T) < hazard
@@ -294,7 +309,7 @@ def lm3d_cue(
         return out
     rel = hip_centred(np.einsum("tji,tkj->tki", cam_R, kp3d_w))
     if flipped is not None and np.any(flipped):
-        rel[flipped] = rel[flipped][:, MIRROR] * np.array([1.0, 1.0, -1.0])
+        rel[flipped] = depth_mirrored(rel[flipped])
     if cfg.lm3d_shrink is not None:
         seen = np.broadcast_to(np.asarray(visible, bool)[:, None], (n, K))
         rel = shrink_about_mean(rel, np.asarray(cfg.lm3d_shrink, dtype=np.float64), seen)

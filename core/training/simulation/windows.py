@@ -34,14 +34,13 @@ from .motion import Motion, MotionClip, check_clip, clip_kind
 from .observations import (
     angvel_6d,
     detect_keypoints,
-    facing_flips,
     gyro_angvel,
     in_image,
     jitter_boxes,
     lm3d_cue,
     project_keypoints,
+    simulated_flips,
     true_boxes,
-    view_angle,
     vo_direction,
 )
 from .targets import build_targets
@@ -188,9 +187,7 @@ def _observe(
     depth = np.einsum("ti,ti->t", cam_R[:, :, 2], pelvis - cam_t)
     visible = box_ok & (seen.sum(-1) >= cfg.min_visible_kp) & (depth > cfg.min_depth)
     box = np.where(visible[:, None], jitter_boxes(box_true, rng, cfg), 0.0)
-    flipped = None
-    if cfg.flip_share is not None:
-        flipped = facing_flips(view_angle(local_rot[:, 0], cam_R), rng, cfg.flip_share, cfg.flip_len)
+    flipped = simulated_flips(local_rot[:, 0], cam_R, rng, cfg)
     kp_px, _ = detect_keypoints(uv, seen, box_true, intr, rng, cfg, flipped)
 
     targets = build_targets(local_rot, pelvis, joints, cam_R, cam_t, box, visible, intr.focal_px,
