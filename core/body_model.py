@@ -137,6 +137,14 @@ def _read_arrays(path: Path) -> dict[str, np.ndarray]:
     if not zipfile.is_zipfile(path):
         hint = " (.pkl models must be converted to .npz first)" if path.suffix == ".pkl" else ""
         raise _fail(path, f"it is not an .npz archive{hint}")
+    from .npz_limits import GiB, MemberSpec, check_npz
+
+    # the members that are read, checked before any is decompressed (an SMPL-X posedirs is 120 MB)
+    spec = MemberSpec(None, "fiubU", GiB // 2, ranks=(1, 2, 3), max_side=1_000_000)
+    check_npz(
+        str(path), dict.fromkeys(REQUIRED_KEYS, spec), ModelFileError, what="SMPL-X model file",
+        only=set(REQUIRED_KEYS),
+    )  # fmt: skip
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = [k for k in REQUIRED_KEYS if k not in z.files]

@@ -14,6 +14,32 @@ import numpy as np
 
 from .errors import InputFormatError, ModelFileError
 
+FOV_DEG_RANGE = (5.0, 170.0)  # as core.result.FOV_DEG_RANGE: what Blender's camera lens can match
+MIN_FOCAL_PX = 0.5  # 170 degrees on a 16 px image is 0.7 px
+MAX_FOCAL_PX = 200_000.0  # 5 degrees on a 16384 px image is 187 000 px
+
+
+def _is_real(x) -> bool:
+    return (
+        isinstance(x, int | float | np.floating | np.integer) and not isinstance(x, bool) and np.isfinite(x)
+    )
+
+
+def check_focal_for_width(focal_px: float, width: int) -> float:
+    """focal_px if its horizontal field of view on a ``width`` px image is within FOV_DEG_RANGE."""
+    import math
+
+    fov = math.degrees(2 * math.atan(width / (2 * focal_px)))
+    lo, hi = FOV_DEG_RANGE
+    if not (lo <= fov <= hi):
+        raise InputFormatError(
+            f"A focal length of {focal_px:g} px on this {width} px wide video is a {fov:.3g} degree field of view; "
+            f"it must be {lo:g}..{hi:g} degrees ({width / 2 / math.tan(math.radians(hi) / 2):.4g}.."
+            f"{width / 2 / math.tan(math.radians(lo) / 2):.4g} px). Check --focal, or give --fov."
+        )
+    return float(focal_px)
+
+
 CAMERA_MOTION_MODES = ("ESTIMATE", "STATIC", "SCENE_CAMERA", "GYRO")
 MESH_MODES = ("NONE", "DEFAULT", "SMPLX")
 
@@ -55,7 +81,7 @@ class ImportOptions:
     gyro_csv: str | None = None
     camera_rotations_w: np.ndarray | None = field(default=None, repr=False)
     camera_positions_w: np.ndarray | None = field(default=None, repr=False)
-    mesh: str = "NONE"
+    mesh: str = "DEFAULT"
     smplx_model_path: str | None = None
     foot_lock: bool = True
     pin_feet: bool = False
@@ -75,11 +101,19 @@ class ImportOptions:
             raise InputFormatError(
                 f"The frame range {self.frame_start}:{self.frame_end} is empty; the end must be after the start."
             )
-        if self.focal_px is not None and not (np.isfinite(self.focal_px) and self.focal_px > 0):
-            raise InputFormatError(f"focal_px must be a positive number of pixels, got {self.focal_px}.")
-        if self.fov_deg is not None and not (0.5 < self.fov_deg < 179.5):
+        lo, hi = FOV_DEG_RANGE
+        if self.focal_px is not None and not (
+            _is_real(self.focal_px) and MIN_FOCAL_PX <= self.focal_px <= MAX_FOCAL_PX
+        ):
             raise InputFormatError(
-                f"fov_deg must be a field of view between 0.5 and 179.5 degrees, got {self.fov_deg}."
+                f"focal_px must be a focal length in pixels that gives a {lo:g}..{hi:g} degree field of view "
+                f"(at most {MAX_FOCAL_PX:g}, at least {MIN_FOCAL_PX:g} px), got {self.focal_px}. Give the "
+                "field of view instead (--fov), or leave both empty to estimate it."
+            )
+        if self.fov_deg is not None and not (_is_real(self.fov_deg) and lo <= self.fov_deg <= hi):
+            raise InputFormatError(
+                f"fov_deg must be a horizontal field of view between {lo:g} and {hi:g} degrees, got "
+                f"{self.fov_deg}; Blender's camera cannot match a wider or narrower one."
             )
         if self.camera_motion not in CAMERA_MOTION_MODES:
             raise InputFormatError(
@@ -90,6 +124,10 @@ class ImportOptions:
                 f"camera_motion GYRO needs a gyro CSV file; '{self.gyro_csv}' was not found. "
                 "Give its path, or choose another camera motion source."
             )
+        if self.camera_motion == "GYRO":
+            from .perception.camera_sources import read_gyro_csv
+
+            read_gyro_csv(self.gyro_csv)  # a bad file fails now, before the video is read
         if self.camera_motion == "SCENE_CAMERA":
             R, c = self.camera_rotations_w, self.camera_positions_w
             if R is None or c is None:

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import os
 
+from . import import_warnings
 from .errors import InputFormatError
 from .frames import fov_to_focal
 from .import_options import ImportOptions
 from .model.model_file import ModelFile
 from .model.onnx_runner import WatchRunner
 from .model.predict import predict
+from .ort_quiet import import_onnxruntime
 from .perception import camera_sources
 from .perception.camera_motion import CameraMotion
 from .perception.frontend import Observations, run_frontend
@@ -29,7 +31,9 @@ _PERCEPTION_SHARE = 0.9  # of the progress bar; the network and decoding take th
 def focal_from_options(options: ImportOptions, width: int, height: int) -> float | None:
     """The user's focal length in pixels (given directly or as a horizontal FOV), else None."""
     if options.focal_px is not None:
-        return float(options.focal_px)
+        from .import_options import check_focal_for_width
+
+        return check_focal_for_width(float(options.focal_px), width)
     if options.fov_deg is not None:
         import math
 
@@ -106,13 +110,36 @@ def run_pipeline(
     model: ModelFile | str | os.PathLike | None = None,
     keypoints_file: str | None = None,
 ) -> Result:
-    """The whole chain for one video. Raises a core.errors.WatchError subclass on bad input."""
+    """The whole chain for one video. Raises a core.errors.WatchError subclass on bad input.
+
+    ``options.threads`` (0: all cores) sets OpenCV's threads for the call (restored afterwards) and
+    the network's onnxruntime threads when ``model`` is not an opened ModelFile. The Result is a
+    function of the video and the options: the same on every run whatever the machine's load, and
+    with another thread count the same to float rounding (tests/test_determinism.py).
+    """
     options = options or ImportOptions()
     options.validate()
     cancel = cancel or CancelToken()
+    import_onnxruntime()  # before anything loads it: no '.ses' file in the temp folder
+    threads = int(options.threads or 0)
+    if not threads:
+        return _run(video_path, options, progress, cancel, model, keypoints_file)
+    import cv2
+
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        return _run(video_path, options, progress, cancel, model, keypoints_file)
+    finally:
+        cv2.setNumThreads(cv_threads)
+
+
+def _run(
+    video_path, options: ImportOptions, progress: ProgressFn, cancel: CancelToken, model, keypoints_file
+):
     obs = observe(video_path, options, scaled(progress, 0.0, _PERCEPTION_SHARE), cancel, keypoints_file)
     cancel.check()
-    runner = WatchRunner(model)
+    runner = WatchRunner(model, threads=int(options.threads or 0))
     kwargs = predict(
         obs,
         runner,
@@ -123,5 +150,6 @@ def run_pipeline(
         cancel=cancel,
     )
     result = result_from_world(**kwargs, source=os.path.basename(os.fspath(video_path)))
+    import_warnings.attach(result, obs.warnings)
     progress("done", 1.0)
     return result

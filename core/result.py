@@ -18,7 +18,7 @@ import numpy as np
 from . import frames, geometry, skeleton
 from .errors import ResultFormatError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: 'floor' (how the floor under the body was found; W's origin is on it)
 NUM_CONTACTS = 6
 NUM_KP = 21
 CONTACT_NAMES = ("left_ankle", "left_foot", "right_ankle", "right_foot", "left_wrist", "right_wrist")
@@ -45,8 +45,11 @@ _SPEC: dict[str, tuple[tuple, str, type]] = {
     "frame_index": (("T",), "iu", np.int64),
     "version": ((), "iu", np.int64),
     "source": ((), "U", str),
+    "floor": ((), "U", str),
 }
 KEYS: tuple[str, ...] = tuple(_SPEC)
+# keys added after version 1: the version that added each, and the value an older file means
+_ADDED: dict[str, tuple[int, str]] = {"floor": (2, "")}
 
 
 @dataclass(eq=False)
@@ -76,6 +79,7 @@ class Result:
     frame_index: np.ndarray  # (T,) video frame numbers (0-based)
     version: int
     source: str
+    floor: str = ""  # how the floor was found (core.model.floor); "" = not grounded (W keeps the model's)
 
     @property
     def num_frames(self) -> int:
@@ -110,6 +114,12 @@ def _fail(msg: str) -> None:
 
 def check_arrays(data: dict) -> dict[str, np.ndarray]:
     """Validate raw key -> value data against the format; return the values as arrays of the stored dtypes."""
+    version = np.asarray(data.get("version", FORMAT_VERSION))
+    if version.shape == () and version.dtype.kind in "iu":
+        data = dict(data)
+        for key, (added, default) in _ADDED.items():
+            if key not in data and int(version) < added:
+                data[key] = np.str_(default)
     missing = [k for k in KEYS if k not in data]
     if missing:
         _fail(f"The Result is missing key(s): {', '.join(missing)}.")
@@ -154,7 +164,74 @@ def check_arrays(data: dict) -> dict[str, np.ndarray]:
         _fail(f"'body_scale' must be positive, got {float(out['body_scale'])}.")
     if np.any(np.diff(out["frame_index"]) <= 0):
         _fail("'frame_index' must be strictly increasing video frame numbers.")
+    _check_ranges(out)
     return out
+
+
+# --- plausible value ranges (finite values that Blender would clamp or that no video produces) ---
+FOV_DEG_RANGE = (5.0, 170.0)  # horizontal field of view that focal_px may imply
+FPS_RANGE = (1.0, 1000.0)
+IMAGE_SIDE_RANGE = (16, 16384)
+MAX_POSITION_M = 10_000.0  # trans, pelvis_w, cam_t, transl_c: within 10 km of the origin
+MAX_FRAME_INDEX = 2**31 - 1
+BODY_SCALE_RANGE = (0.2, 5.0)
+MAX_ROTATION_RAD = 100.0  # axis-angle lengths in 'poses'
+MAX_BETA = 100.0
+MAX_TEXT = 4096
+
+
+def focal_range_px(width: float) -> tuple[float, float]:
+    """(lo, hi) focal lengths in pixels whose horizontal field of view lies in FOV_DEG_RANGE."""
+    lo_deg, hi_deg = FOV_DEG_RANGE
+    return (width / 2 / np.tan(np.radians(hi_deg) / 2), width / 2 / np.tan(np.radians(lo_deg) / 2))
+
+
+def _check_ranges(out: dict[str, np.ndarray]) -> None:
+    """Every key's values within what a video import can produce (names the key and the range)."""
+    w, h = (int(x) for x in out["image_size"])
+    lo, hi = IMAGE_SIDE_RANGE
+    if not (lo <= w <= hi and lo <= h <= hi):
+        _fail(f"'image_size' is {w} x {h} pixels; each side must be {lo}..{hi}.")
+    f_lo, f_hi = focal_range_px(w)
+    f = float(out["focal_px"])
+    if not (f_lo <= f <= f_hi):
+        _fail(
+            f"'focal_px' {f:.6g} gives a field of view outside {FOV_DEG_RANGE[0]:g}..{FOV_DEG_RANGE[1]:g} "
+            f"degrees for a {w} px wide image (allowed: {f_lo:.4g}..{f_hi:.4g} px)."
+        )
+    fps = float(out["mocap_framerate"])
+    if not (FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+        _fail(f"'mocap_framerate' is {fps:.6g}; it must be {FPS_RANGE[0]:g}..{FPS_RANGE[1]:g} fps.")
+    for key in ("trans", "pelvis_w", "cam_t", "transl_c"):
+        m = float(np.abs(out[key]).max())
+        if m > MAX_POSITION_M:
+            _fail(
+                f"'{key}' has positions {m:.3g} m from the origin; at most {MAX_POSITION_M:g} m is plausible."
+            )
+    fi = out["frame_index"]
+    if fi.min() < 0 or fi.max() > MAX_FRAME_INDEX:
+        _fail(
+            f"'frame_index' must be video frame numbers in 0..{MAX_FRAME_INDEX}, got {fi.min()}..{fi.max()}."
+        )
+    s = float(out["body_scale"])
+    if not (BODY_SCALE_RANGE[0] <= s <= BODY_SCALE_RANGE[1]):
+        _fail(f"'body_scale' is {s:.6g}; it must be {BODY_SCALE_RANGE[0]:g}..{BODY_SCALE_RANGE[1]:g}.")
+    if float(np.abs(out["poses"]).max()) > MAX_ROTATION_RAD:
+        _fail(f"'poses' holds axis-angle values above {MAX_ROTATION_RAD:g} rad.")
+    if float(np.abs(out["betas"]).max()) > MAX_BETA:
+        _fail(f"'betas' holds values above {MAX_BETA:g}.")
+    for key in ("contact",):
+        if out[key].min() < 0 or out[key].max() > 1:
+            _fail(f"'{key}' holds probabilities outside 0..1.")
+    conf = out["kp2d"][..., 2]
+    if conf.min() < 0 or conf.max() > 1:
+        _fail("'kp2d' confidences must be in 0..1.")
+    side = 10.0 * max(w, h)
+    if float(np.abs(out["kp2d"][..., :2]).max()) > side:
+        _fail(f"'kp2d' holds keypoints more than {side:g} px (10 image sides) from the picture.")
+    for key in ("gender", "source", "floor"):
+        if len(str(out[key])) > MAX_TEXT:
+            _fail(f"'{key}' is longer than {MAX_TEXT} characters.")
 
 
 def _as_result(arrays: dict[str, np.ndarray]) -> Result:
@@ -164,7 +241,7 @@ def _as_result(arrays: dict[str, np.ndarray]) -> Result:
         a = arrays[key]
         if key in scalars:
             kw[key] = scalars[key](a)
-        elif key in ("gender", "source"):
+        elif key in ("gender", "source", "floor"):
             kw[key] = str(a)
         else:
             kw[key] = a
@@ -174,18 +251,27 @@ def _as_result(arrays: dict[str, np.ndarray]) -> Result:
 def save_result(path: str | os.PathLike, result: Result) -> str:
     """Write ``result`` to ``path`` (.npz, compressed) atomically: a temp file beside it, then a rename.
 
-    The Result is validated first, so a file on disk is always loadable. Returns the path.
+    The Result is validated first, so a file on disk is always loadable. The file gets the mode a
+    plain ``open(path, "w")`` would give it (0666 less the user's umask), not the temp file's 0600.
+    Returns the path.
     """
     arrays = check_arrays({f.name: getattr(result, f.name) for f in fields(result)})
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
+    try:  # the umask without changing it (Linux); elsewhere set and put back at once
+        with open("/proc/self/status") as status:
+            umask = int(next(line.split()[1] for line in status if line.startswith("Umask:")), 8)
+    except (OSError, StopIteration, ValueError, IndexError):
+        umask = os.umask(0o022)
+        os.umask(umask)
     fd, tmp = tempfile.mkstemp(prefix=".watch-result-", suffix=".npz.tmp", dir=folder)
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez_compressed(f, **{k: np.asarray(v) for k, v in arrays.items()})
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -194,14 +280,24 @@ def save_result(path: str | os.PathLike, result: Result) -> str:
     return path
 
 
+def check_result_members(path: str) -> None:
+    """Refuse a Result .npz whose members declare more than the format allows (core.npz_limits):
+    a key with the wrong rank or sides, more than npz_limits.MAX_FRAMES frames, frame counts that
+    differ between keys, or an unknown member above 1 MiB. Reads only the zip's headers."""
+    from . import npz_limits
+
+    npz_limits.check_npz(path, npz_limits.result_specs(_SPEC), ResultFormatError, what="Result")
+
+
 def load_result(path: str | os.PathLike) -> Result:
     """Read and validate a Result .npz; a wrong key, shape, dtype or version raises ResultFormatError."""
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ResultFormatError(f"Result file not found: '{path}'. Check the path.")
+    check_result_members(path)  # every member's declared size and shape, before any is decompressed
     try:
         with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+            data = {k: z[k] for k in z.files if k in _SPEC}
     except ValueError as e:  # pickled objects, or not an .npz at all
         raise ResultFormatError(f"'{path}' is not a readable Result .npz ({e}).") from e
     except (OSError, EOFError) as e:
@@ -241,6 +337,7 @@ def result_from_world(
     transl_c: np.ndarray | None = None,
     body_scale: float = 1.0,
     betas: np.ndarray | None = None,
+    floor: str = "",
 ) -> Result:
     """The one constructor: a Result from the W quantities the model produces.
 
@@ -287,6 +384,7 @@ def result_from_world(
         frame_index=np.asarray(frame_index, dtype=np.int64),
         version=FORMAT_VERSION,
         source=str(source),
+        floor=str(floor),
     )
     return result.validate()
 

@@ -49,7 +49,7 @@ CAMERA_ITEMS = [
 
 
 class _SceneOptions:
-    mesh: EnumProperty(name="Mesh", items=preferences.MESH_ITEMS, default="NONE")
+    mesh: EnumProperty(name="Mesh", items=preferences.MESH_ITEMS, default=preferences.DEFAULT_MESH)
     collection: StringProperty(
         name="Collection",
         description="Put the import's collection inside this one (empty: the scene collection)",
@@ -171,7 +171,7 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
         return opts.validate()
 
     def _build(self, context, result):
-        api.import_result(
+        info = api.import_result(
             result,
             video_path=self.filepath,
             mesh=self._opts.mesh,
@@ -180,6 +180,8 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
             camera_source=self._opts.camera_motion,
             seconds_before=time.monotonic() - self._t0,
         )
+        for w in info.get("warnings", []):
+            self.report({"WARNING"}, f"WATCH: {w}")
         self.report(
             {"INFO"}, f"WATCH: imported {result.num_frames} frames from {os.path.basename(self.filepath)}"
         )
@@ -292,6 +294,8 @@ class WATCH_OT_import_result(bpy.types.Operator, ImportHelper, _SceneOptions):
         except errors.WatchError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
+        for w in info.get("warnings", []):
+            self.report({"WARNING"}, f"WATCH: {w}")
         self.report({"INFO"}, f"WATCH: imported {info['frames']} frames into '{info['collection']}'")
         return {"FINISHED"}
 

@@ -4,6 +4,7 @@ Exports are checked by re-importing them with Blender's own importers: same bone
 positions through the depsgraph within 1 cm of the imported armature on sampled frames.
 """
 
+import inspect
 import os
 from types import SimpleNamespace
 
@@ -12,6 +13,7 @@ import pytest
 from known_motion import expected_joints_b, known_result, write_video
 
 from core import errors
+from core.import_options import ImportOptions
 from core.result import load_result, save_result
 
 bpy = pytest.importorskip("bpy")
@@ -77,14 +79,27 @@ def test_preferences_check_the_smplx_file_when_it_is_chosen(tmp_path):
     assert prefs.smplx_status == ""
 
 
+def test_the_default_mesh_is_the_cc0_body_everywhere():
+    """One default (core.import_options.ImportOptions.mesh), read by the preferences, both operators'
+    properties, the CLI and the API: the bundled CC0 body."""
+    assert ImportOptions().mesh == preferences.DEFAULT_MESH == "DEFAULT"
+    assert preferences.get().default_mesh == preferences.default_mesh() == "DEFAULT"
+    for op in (bpy.ops.import_scene.watch_video, bpy.ops.import_scene.watch_result):
+        assert op.get_rna_type().properties["mesh"].default == "DEFAULT", op
+    parser = cli.build_parser()
+    for argv in (["import", "clip.mp4", "--out", "clip.blend"], ["import-result", "r.npz"]):
+        assert cli.MESH_CHOICES[parser.parse_args(argv).mesh] == "DEFAULT", argv
+    assert inspect.signature(api.import_result).parameters["mesh"].default == "DEFAULT"
+
+
 def test_preference_defaults_reach_the_operator_and_the_api(tmp_path, monkeypatch):
     prefs = preferences.get()
-    prefs.default_camera_motion, prefs.default_mesh, prefs.threads = "STATIC", "DEFAULT", 1
+    prefs.default_camera_motion, prefs.default_mesh, prefs.threads = "STATIC", "NONE", 1
     assert preferences.default_pin_feet() is False and preferences.default_camera_fusion() is True
     prefs.default_pin_feet, prefs.default_camera_fusion = True, False
     try:
         assert (preferences.default_camera_motion(), preferences.default_mesh(), preferences.threads()) == (
-            "STATIC", "DEFAULT", 1,
+            "STATIC", "NONE", 1,
         )  # fmt: skip
         assert preferences.default_pin_feet() is True and preferences.default_camera_fusion() is False
         seen = {}
@@ -99,7 +114,8 @@ def test_preference_defaults_reach_the_operator_and_the_api(tmp_path, monkeypatc
         api.import_video(write_video(tmp_path / "t.mp4", 8), camera_motion="STATIC")
         assert seen["threads"] == 1
     finally:
-        prefs.default_camera_motion, prefs.default_mesh, prefs.threads = "ESTIMATE", "NONE", 0
+        prefs.default_camera_motion, prefs.threads = "ESTIMATE", 0
+        prefs.default_mesh = preferences.DEFAULT_MESH
         prefs.default_pin_feet, prefs.default_camera_fusion = False, True
 
 
@@ -213,10 +229,10 @@ def test_fbx_is_written_and_reimports_with_the_motion(imported, tmp_path):
     with open(path, "rb") as f:
         assert f.read(18) == b"Kaydara FBX Binary"
     before = {o.name for o in bpy.data.objects}
-    # Blender writes scene frame 1 at FBX time 0 and reads with anim_offset 1 by default
-    bpy.ops.import_scene.fbx(filepath=path, anim_offset=0.0)
+    # the export is keyed so that Blender's importer with its defaults (anim_offset 1) reads frames 1..N
+    bpy.ops.import_scene.fbx(filepath=path)
     new = _new_objects(before)
-    assert sorted(o.type for o in new) == ["ARMATURE", "MESH"]  # the armature and the body
+    assert sorted(o.type for o in new) == ["ARMATURE", "CAMERA", "MESH"]  # the armature, its camera, the body
     back = next(o for o in new if o.type == "ARMATURE")
     assert {b.name for b in back.data.bones} == {b.name for b in arm.data.bones}
     assert _joint_error(arm, back) < TOL_M

@@ -215,7 +215,7 @@ def test_installs_into_a_clean_user_folder_and_runs_from_there(built, video_and_
 
     objs = steps["result_import"]["value"]["objects"]
     assert steps["result_import"]["value"]["result"] == ["FINISHED"]
-    assert sorted(objs.values()) == ["ARMATURE", "CAMERA"], objs
+    assert sorted(objs.values()) == ["ARMATURE", "CAMERA", "MESH"], objs  # the CC0 body by default
 
     assert steps["model"]["value"] == ("test" if test_model is not None else "bundled")
     video = steps["video_import"]["value"]

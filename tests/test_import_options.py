@@ -10,7 +10,7 @@ from core.import_options import ImportOptions
 def test_defaults_are_valid_and_estimate_everything():
     o = ImportOptions().validate()
     assert (o.frame_start, o.frame_end, o.focal_px, o.fov_deg) == (0, None, None, None)
-    assert o.camera_motion == "ESTIMATE" and o.mesh == "NONE" and o.foot_lock and not o.pin_feet
+    assert o.camera_motion == "ESTIMATE" and o.mesh == "DEFAULT" and o.foot_lock and not o.pin_feet
 
 
 @pytest.mark.parametrize(
@@ -51,7 +51,7 @@ def test_from_kwargs_names_unknown_options_and_copies():
 
 def test_gyro_and_scene_camera_accept_real_inputs(tmp_path):
     csv = tmp_path / "gyro.csv"
-    csv.write_text("t,wx,wy,wz\n0,0,0,0\n")
+    csv.write_text("frame,wx,wy,wz\n0,0,0,0\n")  # validate() reads it now: a real gyro CSV
     assert ImportOptions(camera_motion="GYRO", gyro_csv=str(csv)).validate()
     R = np.broadcast_to(np.eye(3), (5, 3, 3))
     assert ImportOptions(

@@ -103,9 +103,13 @@ def test_harness_scores_an_oracle_near_zero_and_ablations_differently() -> None:
     assert hard["WA-MPJPE100"] < 1.0  # exact translations make hard decoding exact too
     locked = evaluate_sequence(seq, oracle, Row("full", smooth=False, hinge=False, fuse=False))  # type: ignore[arg-type]
     assert locked["W-MPJPE100"] < 20.0  # locking the oracle's static feet barely moves it
-    # exact outputs agree with the camera-space pelvis, so fusing them changes nearly nothing
-    fused = evaluate_sequence(seq, oracle, Row("full", smooth=False, foot_lock=False, hinge=False))  # type: ignore[arg-type]
+    # exact outputs agree with the camera-space pelvis, so fusing them changes nearly nothing; the
+    # grounding's acceleration prior rounds the synthetic walk's kinked bounce a little more
+    fuse_only = Row("full", smooth=False, foot_lock=False, hinge=False)
+    fused = evaluate_sequence(seq, oracle, fuse_only._replace(ground=False))  # type: ignore[arg-type]
     assert fused["WA-MPJPE100"] < 5.0 and fused["CamTrans"] < 0.05
+    grounded = evaluate_sequence(seq, oracle, fuse_only)  # type: ignore[arg-type]
+    assert grounded["WA-MPJPE100"] < 8.0 and grounded["CamTrans"] < 0.05
     table = evaluate_protocols([motion], oracle, ("orbit",), seed=1, kp_noise_px=0.0)  # type: ignore[arg-type]
     assert set(table["orbit"]) == set(ROWS) and "WATCH full" in format_table(table)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import gzip
 import json
 import shutil
@@ -230,7 +231,9 @@ def test_missing_cache_says_how_to_build(tmp_path):
 @pytest.mark.skipif(not (SHARED / "index.csv").is_file(), reason="shared mocap data not present")
 def test_shared_folder_is_discovered_completely():
     srcs = discover_sources(SHARED)
-    assert len(srcs) == 237
+    with open(SHARED / "index.csv", newline="") as f:  # a row per file: motions and ASF skeletons
+        motions = [r for r in csv.DictReader(f) if r["format"] != "ASF"]
+    assert len(srcs) == len(motions) >= 237  # 237 clips before the data grew to 58.9 min
     assert all(Path(s.path).is_file() and (s.loader != "amc" or Path(s.asf).is_file()) for s in srcs)
     salsa = [s for s in srcs if s.subject in (60, 61)]
     assert salsa and all(s.fps == 60 for s in salsa)

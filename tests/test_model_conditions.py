@@ -86,8 +86,11 @@ def test_predict_feeds_result_from_world() -> None:
     res = result_mod.result_from_world(**kw, source="synthetic.mp4")
     assert res.R_hw.shape == (60, 3, 3)
     assert np.abs(res.pelvis_w - seq["pelvis_w"]).max() < 0.05  # foot lock moves the pelvis a little
-    kw2 = predict(_observations(seq), runner, smooth=False)  # type: ignore[arg-type]
+    kw2 = predict(_observations(seq), runner, smooth=False, ground=False)  # type: ignore[arg-type]
     assert np.abs(kw2["pelvis_w"] - seq["pelvis_w"]).max() < 1e-4  # exact outputs, fused: exact
+    # grounded, the pelvis's acceleration prior rounds the synthetic walk's kinked bounce (|sin|)
+    kw2g = predict(_observations(seq), runner, smooth=False)  # type: ignore[arg-type]
+    assert 1e-4 < np.abs(kw2g["pelvis_w"] - seq["pelvis_w"]).max() < 0.005
     # pinning changes only the legs (hips, knees, ankles), never the pelvis lock's trajectory
     kw3 = predict(_observations(seq), runner, foot_lock=True, pin_feet=True, fuse=False)  # type: ignore[arg-type]
     assert np.allclose(kw3["pelvis_w"], kw["pelvis_w"])

@@ -102,6 +102,18 @@ def test_save_is_atomic(tmp_path, monkeypatch):
     assert os.listdir(tmp_path) == ["r.npz"]  # no temp file left behind
 
 
+@pytest.mark.skipif(os.name != "posix", reason="file modes are POSIX")
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_a_saved_result_has_the_mode_the_umask_gives(tmp_path, umask):
+    """Not the temp file's 0600: others may read a Result the way they read any file the user writes."""
+    old = os.umask(umask)
+    try:
+        path = result.save_result(tmp_path / f"r{umask:o}.npz", known_result(T=4, seed=1))
+    finally:
+        os.umask(old)
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~umask
+
+
 def _write(tmp_path, data, name="bad.npz"):
     p = tmp_path / name
     np.savez(p, **data)

@@ -15,8 +15,8 @@ import time
 
 import bpy
 
-from . import export, import_summary, job_runner, preferences, scene_build
-from ._core import errors, frames, progress
+from . import export, import_summary, job_runner, outputs, preferences, scene_build
+from ._core import core_module, errors, frames, progress
 from ._core import import_options as options_mod
 from ._core import result as result_io
 
@@ -49,22 +49,45 @@ def _cancellable(
     return report
 
 
-def _finish(built, result, t0, timings, *, out, render, result_path=None) -> dict:
+def _finish(built, result, t0, timings, *, out, render, plan, progress_fn, result_path=None) -> dict:
+    """Render and save into the plan's temporaries; the paths reported are the final ones."""
     info = built.summary()
     info.update(frames=result.num_frames, fps=result.fps, result_path=result_path)
     if "exports" in timings:
         info["exports"] = timings.pop("exports")
     if render:
         t = time.monotonic()
-        info["render"] = render_preview(render)
+        render_preview(plan.temp(render))
+        info["render"] = render
         timings["render"] = time.monotonic() - t
+        progress_fn("render", 1.0)  # a cancellation point
     if out:
         t = time.monotonic()
-        info["blend"] = save_blend(out)
+        save_blend(plan.temp(out))
+        info["blend"] = out
         timings["save"] = time.monotonic() - t
+        progress_fn("save", 1.0)
     timings["total"] = time.monotonic() - t0
     info["seconds"] = {k: round(v, 3) for k, v in timings.items()}
+    info["warnings"] = import_warnings(result)
     return info
+
+
+def import_warnings(result: result_io.Result) -> list[str]:
+    """What the user should know about an import's quality (core.import_warnings)."""
+    return core_module("import_warnings").warnings_of(result)
+
+
+def _plan_outputs(plan: outputs.Outputs, **paths) -> dict:
+    """Check and reserve the outputs given as keyword (kind=path); -> kind: final path or None."""
+    kinds = {
+        "out": ((".blend",), "--out (.blend)"),
+        "render": ((".png",), "--render (.png)"),
+        "save_result": ((".npz",), "--save-result (.npz)"),
+        "export_bvh": ((".bvh",), "--export-bvh (.bvh)"),
+        "export_fbx": ((".fbx",), "--export-fbx (.fbx)"),
+    }
+    return {k: plan.add(v, *kinds[k]) if v else None for k, v in paths.items()}
 
 
 def import_result(
@@ -73,7 +96,7 @@ def import_result(
     video_path: str | None = None,
     out: str | None = None,
     render: str | None = None,
-    mesh: str = "NONE",
+    mesh: str = options_mod.ImportOptions.mesh,
     smplx_model_path: str | None = None,
     collection_name: str | None = None,
     progress_fn: progress.ProgressFn = progress.no_progress,
@@ -85,6 +108,8 @@ def import_result(
     seconds_before: float = 0.0,
     saved_as: str | None = None,
     empty_scene: bool = False,
+    bvh_up: str = "Z",
+    _outputs: outputs.Outputs | None = None,
 ) -> dict:
     """Build the scene of a Result (a .npz path or a Result) in the current Blender file.
 
@@ -95,21 +120,36 @@ def import_result(
     file of that name beside the .npz). out: save the .blend there. render: write a low-resolution
     Workbench preview PNG there (adds the default body mesh if ``mesh`` is 'NONE', since armatures
     do not render). export_bvh / export_fbx: also write the armature's motion there
-    (watch_blender.export). camera_source and seconds_before (time already spent, e.g. in the
+    (watch_blender.export; bvh_up 'Y' for the usual Y-up BVH axes). camera_source and seconds_before (time already spent, e.g. in the
     pipeline) go into the import's summary (watch_blender.import_summary), and so does saved_as,
     the .npz that holds ``result`` when it is given as a Result.
+
+    Every output path is checked before anything else (watch_blender.outputs): a folder, a wrong
+    extension or an unwritable place fails at once; the files are written to temporaries and moved
+    into place only when all of them were written, so a failure or a cancel writes nothing.
+    ``info['warnings']`` lists what the user should know about the import's quality.
     """
+    if _outputs is None:  # a job of its own: its outputs are checked now and committed at the end
+        with outputs.Outputs() as plan:
+            info = import_result(
+                result, video_path=video_path, mesh=mesh, smplx_model_path=smplx_model_path,
+                collection_name=collection_name, progress_fn=progress_fn, cancel=cancel,
+                legacy_actions=legacy_actions, camera_source=camera_source, seconds_before=seconds_before,
+                saved_as=saved_as, empty_scene=empty_scene, bvh_up=bvh_up, _outputs=plan,
+                **_plan_outputs(plan, out=out, render=render, export_bvh=export_bvh, export_fbx=export_fbx),
+            )  # fmt: skip
+            plan.commit(cancel)
+        return info
+    plan = _outputs
     t0 = time.monotonic()
     progress_fn = _cancellable(progress_fn, cancel)
-    exports = {k: export.check_path(v, "." + k) for k, v in (("bvh", export_bvh), ("fbx", export_fbx)) if v}
+    exports = {k: v for k, v in (("bvh", export_bvh), ("fbx", export_fbx)) if v}
     result_path = None
     if not isinstance(result, result_io.Result):
         result_path = os.fspath(result)
         progress_fn("load result", 0.0)
         result = result_io.load_result(result_path)
-    video = scene_build.resolve_video(result, video_path, result_path)
-    if video_path and video is None:
-        raise errors.VideoError(f"Video file not found: '{video_path}'.")
+    video = scene_build.resolve_video(result, video_path, result_path)  # VideoError for a bad video_path
     if render and mesh == "NONE":
         mesh = "DEFAULT"
     if render and video is None:
@@ -127,8 +167,12 @@ def import_result(
         )  # fmt: skip
         if exports:
             t_export = time.monotonic()
-            timings["exports"] = export.export_motion(built.armature, **exports)
+            export.export_motion(
+                built.armature, bvh_up=bvh_up, **{k: plan.temp(v) for k, v in exports.items()}
+            )
+            timings["exports"] = dict(exports)
             timings["export"] = time.monotonic() - t_export
+            progress_fn("export", 1.0)  # a cancellation point
 
     if empty_scene:
         bpy.ops.wm.read_homefile(use_empty=True)
@@ -145,7 +189,10 @@ def import_result(
         after_build=summarise_and_export,
     )
     timings["scene"] = time.monotonic() - t - timings.get("export", 0.0)
-    return _finish(built, result, t0, timings, out=out, render=render, result_path=result_path)
+    return _finish(
+        built, result, t0, timings, out=out, render=render, plan=plan, progress_fn=progress_fn,
+        result_path=result_path,
+    )  # fmt: skip
 
 
 def analyse_video(
@@ -155,8 +202,7 @@ def analyse_video(
     cancel: progress.CancelToken | None = None,
 ) -> result_io.Result:
     """Video -> Result with the pipeline (no bpy involved; safe in a worker thread)."""
-    if not os.path.isfile(path):
-        raise errors.VideoError(f"Video file not found: '{path}'. Check the path.")
+    core_module("safe_paths").check_local_file(path, "video file", errors.VideoError)
     return job_runner.run_pipeline(path, options.validate(), progress_fn, cancel or progress.CancelToken())
 
 
@@ -172,6 +218,7 @@ def import_video(
     progress_fn: progress.ProgressFn = progress.no_progress,
     cancel: progress.CancelToken | None = None,
     empty_scene: bool = False,
+    bvh_up: str = "Z",
     **options,
 ) -> dict:
     """Video -> Result -> scene in the current Blender file.
@@ -187,35 +234,47 @@ def import_video(
     options.setdefault("threads", preferences.threads())
     opts = options_mod.ImportOptions.from_kwargs(**options)
     opts.smplx_model_path = _smplx_path(opts.mesh, opts.smplx_model_path)
-    for p, ext in ((export_bvh, ".bvh"), (export_fbx, ".fbx"), (save_result, ".npz")):
-        if p:
-            export.check_path(p, ext)  # a bad output path fails now, not after the long analysis
-    progress_fn = _cancellable(progress_fn, cancel)
-    t0 = time.monotonic()
-    if result is not None:
-        res = result_io.load_result(result)
-    else:
-        res = analyse_video(path, opts, progress_fn, cancel)
-    timings = {"pipeline": time.monotonic() - t0}
-    if save_result:
-        result_io.save_result(save_result, res)
-    info = import_result(
-        res,
-        video_path=path,
-        out=out,
-        render=render,
-        mesh=opts.mesh,
-        smplx_model_path=opts.smplx_model_path,
-        collection_name=opts.collection_name,
-        progress_fn=progress_fn,
-        cancel=cancel,
-        export_bvh=export_bvh,
-        export_fbx=export_fbx,
-        camera_source="RESULT" if result is not None else opts.camera_motion,
-        seconds_before=timings["pipeline"],
-        saved_as=save_result or result,
-        empty_scene=empty_scene,
-    )
+    with outputs.Outputs() as plan:  # a bad output path fails now, not after the long analysis
+        paths = _plan_outputs(
+            plan,
+            out=out,
+            render=render,
+            save_result=save_result,
+            export_bvh=export_bvh,
+            export_fbx=export_fbx,
+        )
+        if result is None:
+            opts.validate()
+        progress_fn = _cancellable(progress_fn, cancel)
+        t0 = time.monotonic()
+        if result is not None:
+            res = result_io.load_result(result)
+        else:
+            res = analyse_video(path, opts, progress_fn, cancel)
+        timings = {"pipeline": time.monotonic() - t0}
+        save_result = paths["save_result"]
+        if save_result:
+            result_io.save_result(plan.temp(save_result), res)
+        info = import_result(
+            res,
+            video_path=path,
+            out=paths["out"],
+            render=paths["render"],
+            mesh=opts.mesh,
+            smplx_model_path=opts.smplx_model_path,
+            collection_name=opts.collection_name,
+            progress_fn=progress_fn,
+            cancel=cancel,
+            export_bvh=paths["export_bvh"],
+            export_fbx=paths["export_fbx"],
+            camera_source="RESULT" if result is not None else opts.camera_motion,
+            seconds_before=timings["pipeline"],
+            saved_as=save_result or result,
+            empty_scene=empty_scene,
+            bvh_up=bvh_up,
+            _outputs=plan,
+        )
+        plan.commit(cancel)
     info["seconds"] = {**{k: round(v, 3) for k, v in timings.items()}, **info["seconds"]}
     info["seconds"]["total"] = round(time.monotonic() - t0, 3)
     info["result_path"] = save_result or result
@@ -265,6 +324,7 @@ def import_folder(
                 opts = options_mod.ImportOptions.from_kwargs(**options)
                 res = analyse_video(video, opts, sub, cancel)
                 entry["result_path"] = result_io.save_result(os.path.join(out_dir, stem + ".npz"), res)
+                entry["warnings"] = import_warnings(res)
             else:
                 png = os.path.join(out_dir, stem + ".png") if render else None
                 entry.update(
@@ -290,7 +350,13 @@ def save_blend(path: str) -> str:
     """Save the current file as a copy at ``path`` (the open file keeps its own path)."""
     path = os.path.abspath(path)
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    bpy.ops.wm.save_as_mainfile(filepath=path, copy=True, check_existing=False)
+    prefs = bpy.context.preferences.filepaths
+    versions = prefs.save_version
+    try:
+        prefs.save_version = 0  # no 'x.blend1' backup beside an overwritten file
+        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True, check_existing=False)
+    finally:
+        prefs.save_version = versions
     return path
 
 

@@ -7,20 +7,28 @@
     watch import videos/ --out out/ [--output npz]    # batch: one .blend (or .npz) per video
     watch import-result r.npz --out scene.blend [--video clip.mp4] [--render preview.png] [--export-bvh m.bvh]
 
-Progress goes to stdout as ``[watch] stage 42%`` lines; errors to stderr as ``[watch] error: ...``
-with exit status 1 (2 for a bad command line).
+Progress goes to stdout as ``[watch] stage 42%`` lines, warnings about the import's quality as
+``[watch] warning: ...``; errors to stderr as ``[watch] error: ...`` with exit status 1 (2 for a
+bad command line). Ctrl-C (SIGINT) or SIGTERM at any stage cancels the job the way Esc does in
+the UI: it stops at the next progress report (well within a second), writes nothing, leaves every
+existing output as it was and exits with status 130.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
+import threading
 
-from . import api
-from ._core import errors, import_options
+from . import api, outputs
+from ._core import errors, import_options, progress
 from ._core import result as result_io
 from .job_runner import ProgressPrinter
+
+EXIT_CANCELLED = 130  # as a shell reports a command stopped by SIGINT
 
 CAMERA_CHOICES = {"estimate": "ESTIMATE", "static": "STATIC", "gyro": "GYRO"}
 MESH_CHOICES = {"none": "NONE", "default": "DEFAULT", "smplx": "SMPLX"}
@@ -49,7 +57,8 @@ def parse_frames(text: str) -> tuple[int, int | None]:
 
 
 def _scene_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mesh", choices=sorted(MESH_CHOICES), default="none", help="body mesh (default: none)")
+    mesh = {v: k for k, v in MESH_CHOICES.items()}[import_options.ImportOptions.mesh]  # core's default
+    p.add_argument("--mesh", choices=sorted(MESH_CHOICES), default=mesh, help=f"body mesh (default: {mesh})")
     p.add_argument("--smplx-model", metavar="NPZ", help="SMPL-X model file for --mesh smplx")
     p.add_argument("--collection", metavar="NAME", help="put the import's collection inside this collection")
     p.add_argument("--render", nargs="?", const="auto", metavar="PNG",
@@ -60,6 +69,11 @@ def _scene_args(p: argparse.ArgumentParser) -> None:
         help="add the import to the file Blender has open (default: a .blend --out starts from an empty scene)",
     )
     p.add_argument("--export-bvh", metavar="BVH", help="also write the armature's motion as BVH")
+    p.add_argument(
+        "--bvh-y-up",
+        action="store_true",
+        help="write the BVH with Y up (the usual BVH axes) instead of Blender's Z up",
+    )
     p.add_argument(
         "--export-fbx", metavar="FBX", help="also write the armature (and mesh) with its motion as FBX"
     )
@@ -136,6 +150,68 @@ def _options(a) -> dict:
     return opts
 
 
+@contextlib.contextmanager
+def interrupts_cancel(token: progress.CancelToken, restore: bool = True):
+    """While the job runs, SIGINT (Ctrl-C) and SIGTERM set ``token`` instead of being ignored (Blender)
+    or raising KeyboardInterrupt at an arbitrary point. Afterwards the previous Python handlers come
+    back (``restore``); a handler installed outside Python (Blender's own, which signal.getsignal
+    reports as None) cannot be put back, so this one stays: a late Ctrl-C then does nothing, as
+    before. ``restore=False`` (python -m, which exits next) keeps it too, so that a second or third
+    Ctrl-C while the process ends cannot kill it half-way."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    said = []
+
+    def handler(signum, frame):
+        token.cancel()
+        if not said:
+            said.append(signum)
+            print("[watch] interrupted: stopping, nothing will be written ...", file=sys.stderr, flush=True)
+
+    previous = {}
+    for sig in (signal.SIGINT, getattr(signal, "SIGTERM", None)):
+        if sig is not None:
+            try:
+                previous[sig] = signal.signal(sig, handler)
+            except (ValueError, OSError):  # not the main interpreter
+                pass
+    try:
+        yield
+    finally:
+        for sig, h in previous.items():
+            if restore and h is not None:
+                signal.signal(sig, h)
+
+
+def _warn(info_or_result) -> None:
+    warnings = (
+        info_or_result.get("warnings", [])
+        if isinstance(info_or_result, dict)
+        else api.import_warnings(info_or_result)
+    )
+    for w in warnings:
+        print(f"[watch] warning: {w}", flush=True)
+
+
+def _check_out(a) -> str | None:
+    """A single import's --out must be a .blend or a .npz (a folder only for a folder of videos)."""
+    if a.out is None:
+        return None
+    ext = os.path.splitext(a.out)[1].lower()
+    if a.command == "import" and os.path.isdir(a.input):
+        return None
+    if os.path.isdir(a.out):
+        raise errors.InputFormatError(f"--out '{a.out}' is a folder; give a .blend (or .npz) file name.")
+    allowed = (".blend",) if a.command == "import-result" else (".blend", ".npz")
+    if ext not in allowed:
+        raise errors.InputFormatError(
+            f"--out '{a.out}' must end in {' or '.join(allowed)} (a scene{' or a Result' if len(allowed) > 1 else ''}); "
+            f"'{ext or 'no extension'}' is not written."
+        )
+    return a.out
+
+
 def _say(info: dict) -> None:
     wrote = [info[k] for k in ("blend", "result_path", "render") if info.get(k)]
     wrote += list(info.get("exports", {}).values())
@@ -145,8 +221,8 @@ def _say(info: dict) -> None:
           + (f" in {secs:.2f} s" if secs is not None else ""), flush=True)  # fmt: skip
 
 
-def run(argv: list[str]) -> int:
-    """Parse and run; returns the exit status."""
+def run(argv: list[str], restore_signals: bool = True) -> int:
+    """Parse and run; returns the exit status (130 when interrupted, see :func:`interrupts_cancel`)."""
     try:
         a = build_parser().parse_args(argv)
     except _ArgumentError as e:
@@ -155,46 +231,69 @@ def run(argv: list[str]) -> int:
     except SystemExit as e:  # --help
         return int(e.code or 0)
     progress_fn = ProgressPrinter()
+    cancel = progress.CancelToken()
     try:
-        empty = bool(a.out) and a.out.lower().endswith(".blend") and not a.into_current
-        if a.command == "import-result":
-            info = api.import_result(
-                a.result, video_path=a.video, out=a.out, render=_render_path(a.render, a.out, a.result),
-                mesh=MESH_CHOICES[a.mesh], smplx_model_path=a.smplx_model, collection_name=a.collection,
-                progress_fn=progress_fn, export_bvh=a.export_bvh, export_fbx=a.export_fbx, empty_scene=empty,
-            )  # fmt: skip
-            _say(info)
-        elif (a.export_bvh or a.export_fbx) and (os.path.isdir(a.input) or a.out.lower().endswith(".npz")):
-            print("[watch] error: --export-bvh/--export-fbx need a scene: import one video to a .blend "
-                  "(or use import-result on each Result)", file=sys.stderr, flush=True)  # fmt: skip
-            return 2
-        elif os.path.isdir(a.input):
-            report = api.import_folder(a.input, a.out, output=a.output, render=a.render is not None,
-                                       progress_fn=progress_fn, **_options(a))  # fmt: skip
-            failed = [e for e in report if "error" in e]
-            for e in report:
-                status = f"error: {e['error']}" if "error" in e else (e.get("blend") or e.get("result_path"))
-                print(f"[watch] {os.path.basename(e['video'])}: {status}", flush=True)
-            print(f"[watch] batch: {len(report) - len(failed)} of {len(report)} videos done", flush=True)
-            return 1 if failed else 0
-        elif a.out.lower().endswith(".npz"):
-            opts = import_options.ImportOptions.from_kwargs(**_options(a))
-            res = (
-                result_io.load_result(a.result) if a.result else api.analyse_video(a.input, opts, progress_fn)
-            )
-            path = result_io.save_result(a.out, res)
-            _say({"frames": res.num_frames, "fps": res.fps, "result_path": path})
-        else:
-            info = api.import_video(
-                a.input, out=a.out, render=_render_path(a.render, a.out, a.input), save_result=a.save_result,
-                result=a.result, export_bvh=a.export_bvh, export_fbx=a.export_fbx, progress_fn=progress_fn,
-                empty_scene=empty,
-                **_options(a),
-            )  # fmt: skip
-            _say(info)
+        with interrupts_cancel(cancel, restore=restore_signals):
+            return _run(a, progress_fn, cancel)
+    except errors.Cancelled:
+        print("[watch] cancelled: nothing was written", file=sys.stderr, flush=True)
+        return EXIT_CANCELLED
+    except KeyboardInterrupt:  # a SIGINT before the handler was in place, or outside Blender
+        print("[watch] cancelled: nothing was written", file=sys.stderr, flush=True)
+        return EXIT_CANCELLED
     except errors.WatchError as e:
         print(f"[watch] error: {e}", file=sys.stderr, flush=True)
         return 1
+
+
+def _run(a, progress_fn, cancel) -> int:
+    _check_out(a)
+    empty = bool(a.out) and a.out.lower().endswith(".blend") and not a.into_current
+    if a.command == "import-result":
+        info = api.import_result(
+            a.result, video_path=a.video, out=a.out, render=_render_path(a.render, a.out, a.result),
+            mesh=MESH_CHOICES[a.mesh], smplx_model_path=a.smplx_model, collection_name=a.collection,
+            progress_fn=progress_fn, cancel=cancel, export_bvh=a.export_bvh, export_fbx=a.export_fbx,
+            empty_scene=empty, bvh_up="Y" if a.bvh_y_up else "Z",
+        )  # fmt: skip
+        _warn(info)
+        _say(info)
+    elif (a.export_bvh or a.export_fbx) and (os.path.isdir(a.input) or a.out.lower().endswith(".npz")):
+        print("[watch] error: --export-bvh/--export-fbx need a scene: import one video to a .blend "
+              "(or use import-result on each Result)", file=sys.stderr, flush=True)  # fmt: skip
+        return 2
+    elif os.path.isdir(a.input):
+        report = api.import_folder(a.input, a.out, output=a.output, render=a.render is not None,
+                                   progress_fn=progress_fn, cancel=cancel, **_options(a))  # fmt: skip
+        failed = [e for e in report if "error" in e]
+        for e in report:
+            status = f"error: {e['error']}" if "error" in e else (e.get("blend") or e.get("result_path"))
+            print(f"[watch] {os.path.basename(e['video'])}: {status}", flush=True)
+            for w in e.get("warnings", []):
+                print(f"[watch] {os.path.basename(e['video'])}: warning: {w}", flush=True)
+        print(f"[watch] batch: {len(report) - len(failed)} of {len(report)} videos done", flush=True)
+        return 1 if failed else 0
+    elif a.out.lower().endswith(".npz"):
+        opts = import_options.ImportOptions.from_kwargs(**_options(a))
+        with outputs.Outputs() as plan:
+            out = plan.add(a.out, (".npz",), "--out (.npz)")
+            if a.result:
+                res = result_io.load_result(a.result)
+            else:
+                res = api.analyse_video(a.input, opts, api._cancellable(progress_fn, cancel), cancel)
+            result_io.save_result(plan.temp(out), res)
+            plan.commit(cancel)
+        _warn(res)
+        _say({"frames": res.num_frames, "fps": res.fps, "result_path": out})
+    else:
+        info = api.import_video(
+            a.input, out=a.out, render=_render_path(a.render, a.out, a.input), save_result=a.save_result,
+            result=a.result, export_bvh=a.export_bvh, export_fbx=a.export_fbx, progress_fn=progress_fn,
+            cancel=cancel, empty_scene=empty, bvh_up="Y" if a.bvh_y_up else "Z",
+            **_options(a),
+        )  # fmt: skip
+        _warn(info)
+        _say(info)
     return 0
 
 
@@ -204,7 +303,10 @@ def blender_command(argv: list[str]) -> int:
 
 
 def main() -> None:
-    sys.exit(run(sys.argv[1:]))
+    status = run(sys.argv[1:], restore_signals=False)
+    if status == EXIT_CANCELLED:  # more Ctrl-C may follow while Python shuts down: ignore them
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(status)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 On the import's collection: ``watch_frames``, ``watch_fps``, ``watch_seconds`` (time the import
 took), ``watch_person_ratio`` (share of frames with the person found), ``watch_camera_motion``
 ('static' / 'rotating' / 'moving'), ``watch_camera_source`` (ESTIMATE, STATIC, GYRO, SCENE_CAMERA
-or RESULT), ``watch_frame_end`` (last scene frame), ``watch_armature``, ``watch_camera`` and, when the Result is on disk,
+or RESULT), ``watch_frame_end`` (last scene frame), ``watch_warnings`` (core.import_warnings, one a line), ``watch_armature``, ``watch_camera`` and, when the Result is on disk,
 ``watch_result_path``. The scene's ``watch_last_import`` names the latest import's collection.
 
 The Result itself stays in memory for the session (:func:`remember_result`), so that the export
@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import bpy
 
+from ._core import core_module
 from ._core import result as result_io
 
 SCENE_KEY = "watch_last_import"
-_KEYS = ("frames", "fps", "seconds", "person_ratio", "camera_motion", "camera_source")
+_KEYS = ("frames", "fps", "seconds", "person_ratio", "camera_motion", "camera_source", "warnings")
 _RESULTS: dict[int, result_io.Result] = {}  # collection session_uid -> its Result (this session only)
 
 
@@ -51,6 +52,8 @@ def store(
     collection["watch_camera"] = camera.name
     if result_path:
         collection["watch_result_path"] = bpy.path.abspath(result_path)
+    warnings = core_module("import_warnings").warnings_of(result)
+    collection["watch_warnings"] = "\n".join(warnings)
     (scene or bpy.context.scene)[SCENE_KEY] = collection.name
     remember_result(collection, result)
     return values
@@ -109,4 +112,4 @@ def summary_lines(s: dict) -> list[str]:
         f"Person found in {100 * s['person_ratio']:.0f}% of frames",
         f"Camera: {s['camera_motion']} ({str(s['camera_source']).lower().replace('_', ' ')})",
         f"Import took {s['seconds']:.1f} s",
-    ]
+    ] + [f"Warning: {w}" for w in str(s.get("warnings") or "").split("\n") if w]

@@ -30,6 +30,7 @@ def run_pipeline(video_path: str, options: options_mod.ImportOptions, progress_f
     threads = int(options.threads or 0)
     model_path = options.model_path
     model = None
+    core_module("ort_quiet").import_onnxruntime()  # no '.ses' file left in the temp folder
     if threads or model_path:
         model = core_module("model.model_file").load_model(model_path, threads=threads)
     import cv2

@@ -26,6 +26,8 @@ MESH_ITEMS = [
     ("DEFAULT", "Default Body", "The bundled CC0 body mesh, skinned to the armature"),
     ("SMPLX", "SMPL-X", "An SMPL-X body from the model file set in the preferences"),
 ]
+# the one default (core.import_options.ImportOptions.mesh): preferences, operators, CLI and API read it
+DEFAULT_MESH = core_module("import_options").ImportOptions.mesh
 # GYRO is left out: it needs a CSV recorded with each video, so it is never a sensible default
 DEFAULT_CAMERA_ITEMS = [
     ("ESTIMATE", "Estimate", "Measure the camera's motion from the video"),
@@ -81,7 +83,7 @@ class WATCH_AddonPreferences(bpy.types.AddonPreferences):
     smplx_status: bpy.props.StringProperty(
         name="SMPL-X Check", description="What the last check of the SMPL-X file found", default=""
     )
-    default_mesh: bpy.props.EnumProperty(name="Default Mesh", items=MESH_ITEMS, default="NONE")
+    default_mesh: bpy.props.EnumProperty(name="Default Mesh", items=MESH_ITEMS, default=DEFAULT_MESH)
     default_camera_motion: bpy.props.EnumProperty(
         name="Default Camera Source", items=DEFAULT_CAMERA_ITEMS, default="ESTIMATE"
     )
@@ -137,7 +139,7 @@ def smplx_model_path() -> str:
 
 def default_mesh() -> str:
     prefs = get()
-    return prefs.default_mesh if prefs else "NONE"
+    return prefs.default_mesh if prefs else DEFAULT_MESH
 
 
 def default_camera_motion() -> str:

@@ -101,17 +101,22 @@ def video_stem(result: result_io.Result) -> str:
 def resolve_video(
     result: result_io.Result, video_path: str | None, result_path: str | None = None
 ) -> str | None:
-    """The video file behind a Result: the given path, else ``source`` if it exists, else a file of
-    that name beside the Result file; None when none is found (the scene is built without a plate)."""
-    for cand in (
-        video_path,
-        result.source,
-        os.path.join(os.path.dirname(os.path.abspath(result_path)), os.path.basename(result.source))
-        if result_path and result.source
-        else None,
-    ):
-        if cand and os.path.isfile(cand):
-            return os.path.abspath(cand)
+    """The video file behind a Result: the given path (it must be a local video file: VideoError
+    otherwise), else ``source`` if it is one, else a file of that name beside the Result file; None
+    when none is found (the scene is built without a plate). A ``source`` is untrusted (it comes
+    from the file): it is used only if it is an existing regular local file that decodes as video,
+    never a network (UNC) path or URL (core.safe_paths)."""
+    safe = core_module("safe_paths")
+    if video_path:
+        return safe.check_local_video(video_path)
+    beside = None
+    if result_path and result.source and not safe.is_remote_path(result.source):
+        name = os.path.basename(result.source.replace("\\", "/"))
+        beside = os.path.join(os.path.dirname(os.path.abspath(result_path)), name)
+    for cand in (result.source, beside):
+        found = safe.local_video_or_none(cand)
+        if found:
+            return found
     return None
 
 

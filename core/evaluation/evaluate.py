@@ -30,7 +30,7 @@ from ..model.output_layout import CONDITION_NAMES
 from ..model.predict import run_model
 from ..skeleton import forward_kinematics
 from ..window_spec import NET_FPS
-from .metrics import sequence_metrics
+from .metrics import contact_precision_recall, sequence_metrics
 from .synthetic import PROTOCOLS, default_rest_joints, film, procedural_motion
 
 
@@ -45,6 +45,7 @@ class Row(NamedTuple):
     hinge: bool = True
     fuse: bool = True
     keypoints: str = "detector"
+    ground: bool = True
 
 
 _RAW = {"smooth": False, "foot_lock": False, "hinge": False, "fuse": False}
@@ -69,6 +70,9 @@ COLUMNS = (
     "CamRot",
     "CamTrans",
     "LocalRot",
+    "Travel",
+    "ContactP",
+    "ContactR",
 )
 
 
@@ -104,7 +108,8 @@ def evaluate_sequence(
     """Metrics of one filmed sequence (film()'s dict) for one row (its ablation and post-processes)."""
     cond = {n: seq[n] for n in CONDITION_NAMES}
     dec = run_model(cond, seq["valid"], runner, row.ablation, row.foot_lock, default_rest_joints(),
-                    smooth=row.smooth, pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse)  # fmt: skip
+                    smooth=row.smooth, pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse,
+                    ground=row.ground)  # fmt: skip
     jw, jc = predicted_joints(dec)
     cams = (dec.R_cam, dec.cam_t, seq["cam_R"], seq["cam_t"])
     rots = (dec.body_pose, sixd_to_matrix(seq["body_pose"]))
@@ -199,7 +204,12 @@ def score_results(pred: Any, gt: Any) -> dict[str, float]:
     cams = (pred.cam_R[k], pred.cam_t[k], gt.cam_R[k], gt.cam_t[k])
     rots = (pred.local_rotations()[k, 1:22], gt.local_rotations()[k, 1:22])
     fps = float(gt.mocap_framerate) / step
-    return sequence_metrics(pw[k], gw[k], pc[k], gc[k], cams, valid[k], fps, rots=rots)
+    out = sequence_metrics(pw[k], gw[k], pc[k], gc[k], cams, valid[k], fps, rots=rots)
+    feet = slice(0, 4)  # ankles and feet: the contacts a foot lock anchors on
+    out["ContactP"], out["ContactR"] = contact_precision_recall(
+        pred.contact[valid, feet], gt.contact[valid, feet]
+    )
+    return out
 
 
 def evaluate_result_files(pred_path: str, gt_path: str) -> dict[str, float]:

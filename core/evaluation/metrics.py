@@ -125,6 +125,34 @@ def foot_sliding(
     return disp[contact] * 1000.0
 
 
+TRAVEL_MIN_M = 2.0  # the travel ratio is scored on clips whose pelvis travels at least this far
+TRAVEL_SMOOTH_FRAMES = 8  # 30 Hz frames averaged before path lengths are taken (jitter is not travel)
+
+
+def path_length(root: np.ndarray, smooth: int = TRAVEL_SMOOTH_FRAMES) -> float:
+    """Horizontal (W's X and Z) path length (m) of a root track (T, 3) after a running mean of
+    ``smooth`` frames."""
+    xz = np.asarray(root, dtype=np.float64)[:, [0, 2]]
+    if len(xz) > smooth > 1:
+        k = np.ones(smooth) / smooth
+        xz = np.stack([np.convolve(xz[:, i], k, mode="valid") for i in range(2)], axis=1)
+    return float(np.linalg.norm(np.diff(xz, axis=0), axis=-1).sum()) if len(xz) > 1 else 0.0
+
+
+def travel_ratio(pred_root: np.ndarray, gt_root: np.ndarray) -> float:
+    """Predicted / true horizontal pelvis path length; nan where the truth travels under
+    TRAVEL_MIN_M."""
+    true = path_length(gt_root)
+    return path_length(pred_root) / true if true >= TRAVEL_MIN_M else float("nan")
+
+
+def contact_precision_recall(pred: np.ndarray, gt: np.ndarray, thr: float = 0.5) -> tuple[float, float]:
+    """Precision and recall of contacts P(static) (T, C) > thr against true labels (T, C)."""
+    p, g = np.asarray(pred) > thr, np.asarray(gt) > 0.5
+    tp = float((p & g).sum())
+    return tp / max(float(p.sum()), 1.0), tp / max(float(g.sum()), 1.0)
+
+
 def camera_errors(
     pred_R: np.ndarray, pred_t: np.ndarray, gt_R: np.ndarray, gt_t: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -181,6 +209,7 @@ def sequence_metrics(
     )
     pairs = consecutive_valid(keep, 2)
     out["FootSliding"] = _mean(foot_sliding(pw_all, gw_all, pairs=pairs))
+    out["Travel"] = travel_ratio(pw[:, 0], gw[:, 0])
     if pred_c is not None and gt_c is not None:
         pc_all, gc_all = np.asarray(pred_c), np.asarray(gt_c)
         out["PA-MPJPE"] = _mean(pa_mpjpe(pc_all[keep], gc_all[keep]))

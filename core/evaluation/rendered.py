@@ -29,20 +29,19 @@ import argparse
 import json
 import os
 import sys
-import time
 from typing import Any
 
 import numpy as np
 
 from ..cliff import box_from_keypoints
 from ..errors import InputFormatError
-from ..import_options import ImportOptions
 from ..keypoint_layout import KEYPOINT_NAMES, hip_centred, keypoints_3d
 from ..model.onnx_runner import WatchRunner
 from ..model.predict import predict
 from ..result import Result, load_result, result_from_world
 from ..window_spec import WINDOW
 from .evaluate import COLUMNS, Row, _nanmean, evaluate_sequence, net_rate_step, score_results
+from .observation_cache import cached_observations
 from .synthetic import default_rest_joints
 
 MOVING = ("panning", "following", "orbiting", "handheld")
@@ -82,30 +81,7 @@ def observe_clip(
     """The product's perception stage on one clip's video (cached) -> (flat observations, seconds taken);
     None (not cached) when the front end finds no person in the clip."""
     cache = os.path.join(bench_dir, "observations", clip["name"] + ".npz")
-    if os.path.isfile(cache) and not refresh:
-        with np.load(cache) as z:
-            obs = {k: z[k] for k in z.files}
-        return obs, float(obs.pop("seconds"))
-    from ..errors import NoPersonError
-    from ..pipeline import observe
-
-    t0 = time.perf_counter()
-    try:
-        o = observe(os.path.join(bench_dir, clip["video"]), ImportOptions())
-    except NoPersonError:
-        return None, time.perf_counter() - t0
-    seconds = time.perf_counter() - t0
-    obs = {
-        "fps": np.float64(o.fps), "frame_index": o.frame_index, "image_size": np.asarray(o.image_size),
-        "focal_px": np.float64(o.focal_px), "kp2d": o.kp2d, "box": o.box, "lm3d": o.lm3d,
-        "lm3d_valid": o.lm3d_valid, "person_valid": o.person_valid, "cam_dR": o.camera.dR,
-        "trans_dir": o.camera.trans_dir, "trans_valid": o.camera.trans_valid,
-    }  # fmt: skip
-    os.makedirs(os.path.dirname(cache), exist_ok=True)
-    tmp = cache[:-4] + ".tmp.npz"
-    np.savez_compressed(tmp, seconds=np.float64(seconds), **obs)
-    os.replace(tmp, cache)
-    return obs, seconds
+    return cached_observations(os.path.join(bench_dir, clip["video"]), cache, refresh)
 
 
 def with_truth_keypoints(obs: dict[str, np.ndarray], truth: Result) -> dict[str, np.ndarray]:
@@ -122,7 +98,7 @@ def with_truth_keypoints(obs: dict[str, np.ndarray], truth: Result) -> dict[str,
 
 def predicted_result(obs: dict[str, np.ndarray], runner: WatchRunner, row: Row) -> Result:
     kwargs = predict(obs, runner, foot_lock=row.foot_lock, ablation=row.ablation, smooth=row.smooth,
-                     pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse)  # fmt: skip
+                     pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse, ground=row.ground)  # fmt: skip
     return result_from_world(**kwargs, source="benchmark")
 
 

@@ -18,6 +18,7 @@ from ..cliff import weak_cam_to_translation
 from ..geometry import sixd_to_matrix
 from ..heading import camera_orientation, integrate_velocity
 from . import foot_lock as feet
+from .grounding import ground_motion
 from .limb_hinges import hinge_limbs
 from .output_layout import OUTPUT_SIZE, split_outputs
 from .trajectory_fusion import fuse_trajectories
@@ -37,6 +38,7 @@ class Decoded:
     contact: np.ndarray  # (T, 6) P(static), window_spec order
     body_scale: float
     extras: dict[str, np.ndarray] = field(default_factory=dict)
+    floor: str = ""  # how the floor was found (core.model.floor), "" when the motion was not grounded
 
     @property
     def local_rot(self) -> np.ndarray:
@@ -77,6 +79,7 @@ def decode(
     hinge: bool = False,
     fuse: bool = False,
     cam_vel: np.ndarray | None = None,
+    ground: bool = False,
 ) -> Decoded:
     """Raw outputs (T, OUTPUT_SIZE) + conditions -> :class:`Decoded`.
 
@@ -92,8 +95,11 @@ def decode(
     steps (core.model.foot_lock.lock_pelvis); ``fuse`` solves the pelvis and camera trajectories
     together with the camera-space pelvis (core.model.trajectory_fusion; not with ``hard``, which
     is that observation alone); ``pin_feet`` (with foot_lock) bends the legs onto the planted feet's
-    anchors. hinge and foot_lock need the skeleton ``rest_joints`` (22, 3) in S at unit scale
-    (scaled here by the predicted body scale).
+    anchors. With ``ground`` (core.model.predict's default) foot_lock and fuse are instead the
+    planted-feet and picture rows of core.model.grounding's solve, which also makes the camera's
+    roll-pitch agree with the measured rotation and stands W on the floor found from the feet
+    (``Decoded.floor`` says how). hinge, foot_lock and ground need the skeleton ``rest_joints``
+    (22, 3) in S at unit scale (scaled here by the predicted body scale).
     """
     outputs = np.asarray(outputs, dtype=np.float64)
     if outputs.ndim != 2 or outputs.shape[1] != OUTPUT_SIZE:
@@ -126,13 +132,21 @@ def decode(
     rest = None if rest_joints is None else np.asarray(rest_joints)[:22] * scale
     if hinge:
         dec.body_pose = hinge_limbs(dec.local_rot, rest)[:, 1:]
-    if foot_lock:
-        dec.pelvis_w = feet.lock_pelvis(dec.local_rot, dec.pelvis_w, contact, rest)
-    if fuse and not hard:
-        dec.pelvis_w, dec.cam_t = fuse_trajectories(dec.pelvis_w, dec.cam_t, R_cam, transl_c, valid, contact,
-                                                     cam_vel)  # fmt: skip
+    if ground and not hard:
+        if rest is None:
+            raise ValueError("ground needs rest_joints (22, 3)")
+        found = ground_motion(
+            dec, rest, sixd_to_matrix(cam_angvel), valid, cam_vel, feet=foot_lock, picture=fuse
+        )
+        dec.floor = found.source
+    else:
+        if foot_lock:
+            dec.pelvis_w = feet.lock_pelvis(dec.local_rot, dec.pelvis_w, contact, rest)
+        if fuse and not hard:
+            dec.pelvis_w, dec.cam_t = fuse_trajectories(dec.pelvis_w, dec.cam_t, R_cam, transl_c, valid, contact,
+                                                         cam_vel)  # fmt: skip
     if foot_lock and pin_feet:
-        dec.body_pose = feet.pin_feet(dec.local_rot, dec.pelvis_w, contact, rest)[:, 1:]
+        dec.body_pose = feet.pin_feet(dec.local_rot, dec.pelvis_w, dec.contact, rest)[:, 1:]
     return dec
 
 

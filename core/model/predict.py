@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,7 @@ from .decoder import Decoded, decode
 from .onnx_runner import WatchRunner
 from .smoothing import smooth_outputs
 
+GROUND_DEFAULT = os.environ.get("WATCH_GROUND", "1") == "1"  # TEMP: for the comparison
 ABLATIONS = ("full", "no_cam_vel", "hard", "static_camera")
 
 
@@ -47,6 +49,7 @@ def run_model(
     hinge: bool = False,
     fuse: bool = False,
     parallax_measured: bool = True,
+    ground: bool = False,
 ) -> Decoded:
     """30 Hz conditions -> decoded 30 Hz motion (network + analytical decoder).
 
@@ -55,7 +58,8 @@ def run_model(
     foot_lock (with rest_joints): core.model.foot_lock's pelvis lock after that; fuse: the pelvis and
     camera trajectories solved with the camera-space pelvis (core.model.trajectory_fusion; with
     parallax_measured, frames without the translation cue count as frames without parallax);
-    pin_feet (with foot_lock): the legs bent onto the planted feet last.
+    pin_feet (with foot_lock): the legs bent onto the planted feet last; ground: foot_lock and fuse
+    as rows of the ground-contact solve, the world stood on its floor (core.model.grounding).
     """
     c = apply_ablation(conditions, ablation)
     raw = runner(c, valid, progress=progress, cancel=cancel)
@@ -73,6 +77,7 @@ def run_model(
         hinge=hinge,
         fuse=fuse,
         cam_vel=c["cam_vel"] if parallax_measured else None,
+        ground=ground,
     )
 
 
@@ -100,13 +105,16 @@ def predict(
     pin_feet: bool = False,
     hinge: bool = True,
     fuse: bool = True,
+    ground: bool = True,
 ) -> dict[str, Any]:
     """Observations (see core.model.conditions) -> keyword arguments of result_from_world (no source).
 
     smooth, hinge, foot_lock and fuse are the post-processes (temporal smoothing; knees and elbows
-    bent about their flexion axes only; the pelvis lock on contacts; the trajectories fused with
-    the camera-space pelvis); pin_feet (with foot_lock) also bends the legs so that planted feet
-    stay still.
+    bent about their flexion axes only; planted feet; the picture). With ``ground`` (the add-on's
+    way) foot_lock and fuse are rows of one ground-contact solve and the world is stood on the
+    floor found from the feet (core.model.grounding, docs/GROUNDING.md); without it they are the
+    earlier pelvis lock and camera fusion (kept for the comparison rows). pin_feet (with
+    foot_lock) also bends the legs so that planted feet stay still.
     """
     from ..default_body import default_rest_joints
 
@@ -115,7 +123,7 @@ def predict(
     rest = default_rest_joints()
     dec = run_model(cond, valid, runner, ablation, foot_lock, rest[:22], scaled(progress, 0.0, 0.9), cancel,
                     smooth=smooth, pin_feet=pin_feet, hinge=hinge, fuse=fuse,
-                    parallax_measured=parallax_measured(obs))  # fmt: skip
+                    parallax_measured=parallax_measured(obs), ground=ground)  # fmt: skip
     rest_scaled = rest * dec.body_scale
     T, fps = info["T"], info["fps"]
     nat = decoded_to_native(dec, fps, T, info["frame_times"])
@@ -139,4 +147,5 @@ def predict(
         "R_hc": nat.R_hc,
         "transl_c": nat.transl_c,
         "body_scale": dec.body_scale,
+        "floor": dec.floor,
     }

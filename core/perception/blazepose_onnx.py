@@ -398,7 +398,9 @@ def model_paths(model_dir: str | os.PathLike | None = None) -> tuple[Path, Path]
 
 
 def _session(path: Path, num_threads: int):
-    import onnxruntime as ort
+    from ..ort_quiet import import_onnxruntime
+
+    ort = import_onnxruntime()
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = num_threads

@@ -65,13 +65,43 @@ def from_camera_rotations(
     return CameraMotion(dR, tdir, tval.astype(bool), np.ones(T), not moving, float(focal_px), source)
 
 
-def from_gyro_csv(
-    path: str | os.PathLike, T: int, fps: float, focal_px: float, first_frame: int = 0
-) -> CameraMotion:
-    """Read a gyro CSV (module docstring) for video frames first_frame .. first_frame+T-1."""
+MAX_GYRO_BYTES = 256 * 2**20
+MAX_RATE_RAD_S = 100.0  # a phone gyroscope saturates near 35 rad/s (2000 deg/s)
+MAX_ROTVEC_RAD = 2 * np.pi
+MAX_FRAME_NUMBER = 2**31 - 1
+_GYRO_KINDS = {"quat": ("qw", "qx", "qy", "qz"), "rate": ("wx", "wy", "wz"), "rotvec": ("rx", "ry", "rz")}
+
+
+def _frame_number(text: str, path: str, row: int) -> int:
+    try:
+        x = float(text)
+    except (TypeError, ValueError):
+        raise InputFormatError(
+            f"Gyro CSV {path}, data row {row}: frame {text!r} is not a number; frames are video frame "
+            "numbers 0, 1, 2 ..."
+        ) from None
+    if not (np.isfinite(x) and x == int(x) and 0 <= x <= MAX_FRAME_NUMBER):
+        raise InputFormatError(
+            f"Gyro CSV {path}, data row {row}: frame {text!r} is not a whole video frame number in "
+            f"0..{MAX_FRAME_NUMBER}."
+        )
+    return int(x)
+
+
+def read_gyro_csv(path: str | os.PathLike) -> tuple[str, np.ndarray, np.ndarray]:
+    """Read and check a gyro CSV -> (kind 'quat' | 'rate' | 'rotvec', frames (N,), values (N, 3|4)).
+
+    Every frame must be a whole number in 0..2^31-1 and appear once; every value finite; rates at
+    most MAX_RATE_RAD_S rad/s, rotation vectors at most 2 pi rad, quaternions of non-zero length.
+    """
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise InputFormatError(f"Gyro CSV not found: '{path}'.")
+    if os.path.getsize(path) > MAX_GYRO_BYTES:
+        raise InputFormatError(
+            f"Gyro CSV {path} is {os.path.getsize(path) / 2**20:.0f} MiB, above the "
+            f"{MAX_GYRO_BYTES // 2**20} MiB read; keep only the rows of the video's frames."
+        )
     try:
         with open(path, newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))
@@ -80,18 +110,46 @@ def from_gyro_csv(
     if not rows:
         raise InputFormatError(f"Gyro CSV {path} has no data rows.")
     cols = {k.strip().lower(): k for k in rows[0] if k is not None}
-    kinds = {"quat": ("qw", "qx", "qy", "qz"), "rate": ("wx", "wy", "wz"), "rotvec": ("rx", "ry", "rz")}
-    kind = next((k for k, names in kinds.items() if all(n in cols for n in names)), None)
+    kind = next((k for k, names in _GYRO_KINDS.items() if all(n in cols for n in names)), None)
     if "frame" not in cols or kind is None:
         raise InputFormatError(
             f"Gyro CSV {path}: header must have 'frame' and one of qw,qx,qy,qz | wx,wy,wz | rx,ry,rz; "
             f"found {list(rows[0])}."
         )
+    frames = np.array([_frame_number(r[cols["frame"]], path, i + 1) for i, r in enumerate(rows)], np.int64)
     try:
-        frames = np.array([int(float(r[cols["frame"]])) for r in rows])
-        vals = np.array([[float(r[cols[n]]) for n in kinds[kind]] for r in rows])
+        vals = np.array([[float(r[cols[n]]) for n in _GYRO_KINDS[kind]] for r in rows])
     except (TypeError, ValueError) as exc:
         raise InputFormatError(f"Gyro CSV {path}: a value is not a number ({exc}).") from exc
+    if not np.isfinite(vals).all():
+        bad = int(np.flatnonzero(~np.isfinite(vals).all(axis=1))[0]) + 1
+        raise InputFormatError(f"Gyro CSV {path}, data row {bad}: a value is NaN or infinite.")
+    if len(np.unique(frames)) != len(frames):
+        raise InputFormatError(f"Gyro CSV {path}: a frame number appears more than once.")
+    big = np.abs(vals).max(axis=1)
+    size = np.where(big > 1e100, big, np.linalg.norm(np.where(big[:, None] > 1e100, 0.0, vals), axis=1))
+    if kind == "rate" and size.max() > MAX_RATE_RAD_S:
+        row = int(np.argmax(size)) + 1
+        raise InputFormatError(
+            f"Gyro CSV {path}, data row {row}: a rotation rate of {size.max():.3g} rad/s is beyond any "
+            f"gyroscope (at most {MAX_RATE_RAD_S:g} rad/s); rates are radians per second."
+        )
+    if kind == "rotvec" and size.max() > MAX_ROTVEC_RAD:
+        raise InputFormatError(
+            f"Gyro CSV {path}, data row {int(np.argmax(size)) + 1}: a per-frame rotation of {size.max():.3g} rad "
+            f"(at most 2 pi); rotation vectors are radians."
+        )
+    if kind == "quat" and (size.min() < 1e-9 or size.max() > 1e6):
+        raise InputFormatError(f"Gyro CSV {path}: a quaternion has zero (or absurd) length.")
+    return kind, frames, vals
+
+
+def from_gyro_csv(
+    path: str | os.PathLike, T: int, fps: float, focal_px: float, first_frame: int = 0
+) -> CameraMotion:
+    """Read a gyro CSV (module docstring, :func:`read_gyro_csv`) for video frames first_frame .. first_frame+T-1."""
+    path = os.fspath(path)
+    kind, frames, vals = read_gyro_csv(path)
     lookup = {f: i for i, f in enumerate(frames)}
     wanted = np.arange(first_frame, first_frame + T)
     missing = [int(f) for f in wanted if f not in lookup]

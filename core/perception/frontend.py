@@ -1,12 +1,19 @@
 """The perception front end: one pass over the video frames -> :class:`Observations`.
 
 Frames are decoded once, in the calling thread, and handed through small bounded queues to two
-workers that run concurrently (OpenCV and MediaPipe release the GIL): BlazePose keypoints on the
+workers that run concurrently (OpenCV and onnxruntime release the GIL): BlazePose keypoints on the
 full frame, and background feature tracking on a ~480 px copy, each pair of frames solved for
 the camera's motion as soon as the detector has boxed the person in both (the person masked
 out). Once every frame is read the person is chosen (:mod:`.person_track`) and boxes are derived.
 Memory stays bounded: no frame, and no point track, is kept after its pair is solved; what grows
 with the video is the per-frame results (about 1.5 kB a frame).
+
+One video and one set of options give one answer, whatever the threads' timing: the tracker
+masks each frame with the detector's box of that very frame (it waits for it, one frame behind
+the detector at most), the pairs are solved in frame order with a RANSAC generator seeded by the
+pair's index (camera_motion.pair_rng), and the focal length is measured from the pairs in that
+order (camera_motion.PairSolver). BlazePose runs single-threaded; OpenCV's threads (cv2.setNumThreads)
+and the network's onnxruntime threads split work without changing the numbers.
 """
 
 from __future__ import annotations
@@ -61,9 +68,14 @@ class Observations:
     source: str = ""
     timings: dict = field(default_factory=dict)
     times: np.ndarray | None = None  # (T,) s from the first frame, only for a variable frame rate
+    warnings: list[str] = field(default_factory=list)  # core.import_warnings: what the user should know
 
     def __len__(self) -> int:
         return len(self.frame_index)
+
+
+class _Stopped(Exception):
+    """The tracker stops waiting for a box: the detector failed or the import was cancelled."""
 
 
 class _Worker(threading.Thread):
@@ -116,6 +128,44 @@ def variable_frame_times(times: np.ndarray, fps: float, tolerance: float = 0.05)
     if np.max(np.abs(dt * fps - 1.0)) <= tolerance:
         return None
     return times - times[0]
+
+
+OFF_IMAGE_MARGIN = 0.5  # of the image's sides: keypoints farther outside the picture are dropped
+
+
+def _inside(kp: np.ndarray, W: int, H: int, margin: float = OFF_IMAGE_MARGIN) -> np.ndarray:
+    mx, my = margin * W, margin * H
+    x, y = kp[..., 0], kp[..., 1]
+    return (x >= -mx) & (x < W + mx) & (y >= -my) & (y < H + my)
+
+
+def drop_off_image(kp: np.ndarray, W: int, H: int) -> np.ndarray:
+    """Keypoints (..., 21, 3) with points far outside the picture (more than OFF_IMAGE_MARGIN of a
+    side) set missing (conf 0): they cannot be this video's person and would make its box absurd."""
+    kp = np.array(kp, dtype=np.float64, copy=True)
+    kp[~_inside(kp, W, H)] = 0.0
+    return kp
+
+
+def crowd_warning(people: list[np.ndarray], kept: np.ndarray, valid: np.ndarray, W: int) -> str:
+    """A warning when several people are in view on some frames, saying which one was kept."""
+    counts = np.array([int(((p[..., 2] > 0).any(-1)).sum()) for p in people])
+    several = counts >= 2
+    if not several.any():
+        return ""
+    # where the kept person stands among the others, on the frames with several people
+    sides = []
+    for t in np.flatnonzero(several & valid):
+        xs = [float(np.mean(p[p[:, 2] > 0, 0])) for p in people[t] if (p[:, 2] > 0).any()]
+        mine = float(np.mean(kept[t][kept[t][:, 2] > 0, 0]))
+        sides.append(sum(x < mine - 1e-6 for x in xs) / max(len(xs) - 1, 1))
+    pos = float(np.median(sides)) if sides else 0.5
+    where = "on the left" if pos < 0.34 else ("on the right" if pos > 0.66 else "in the middle")
+    return (
+        f"Several people are in view on {int(several.sum())} of {len(people)} frames (up to {counts.max()}); "
+        f"the one {where} (the largest, most clearly seen, present longest) was tracked. Trim the frame "
+        "range, or give a keypoint file with that person only, to track someone else."
+    )
 
 
 def _hold_boxes(box: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -173,7 +223,7 @@ def run_frontend(
         # landmarks as mediapipe, faster, and no mediapipe wheel needed at run time.
         from .blazepose_onnx import BlazePoseOnnxDetector
 
-        detector_box: list = [None]  # CPython list item writes are atomic: the tracker reads it
+        detected = threading.Condition()  # notified as each frame's box is in frame_box
         state: dict = {}
 
         def detect(index: int, frame: np.ndarray) -> None:
@@ -182,12 +232,29 @@ def run_frontend(
             pf = state["det"](frame)
             poses.append(pf)
             b, ok = box_from_keypoints(pf.kp2d) if pf.found else (None, False)
-            detector_box[0] = (index, b) if ok else None
-            frame_box[index] = b if ok else None
+            with detected:
+                frame_box[index] = b if ok else None
+                state["last"] = index
+                detected.notify_all()
 
         workers.append(_Worker("keypoints", detect, cancel))
+
+        def box_of(index: int) -> np.ndarray | None:
+            """The detector's box of frame ``index``, once the detector has seen it (frames come in
+            order): the tracker's mask must not depend on how far the detector has got."""
+            det_worker, t0 = workers[0], time.perf_counter()
+            with detected:
+                while state.get("last", -1) < index:
+                    if det_worker.error is not None or cancel.cancelled:
+                        raise _Stopped()
+                    detected.wait(0.1)
+                box = frame_box.get(index)
+            state["wait_s"] = state.get("wait_s", 0.0) + time.perf_counter() - t0
+            return box
     else:  # the person's boxes are known before reading: the camera's pairs are solved at once
-        kp_all, ok_all = select_person(keypoints_for_frames(user_kp, np.arange(start, stop)))
+        people = [drop_off_image(k, W, H) for k in keypoints_for_frames(user_kp, np.arange(start, stop))]
+        kp_all, ok_all = select_person(people)
+        crowd = crowd_warning(people, kp_all, ok_all, W)
         # frames are read in order from start: row i = frame start + i
         b_all, b_ok = box_from_keypoints(kp_all)
         frame_box.update(
@@ -210,12 +277,10 @@ def run_frontend(
                 solver.add(pair, box_a, frame_box.get(b))
 
         def track(index: int, frame: np.ndarray) -> None:
-            hint = None
-            if user_kp is None:
-                latest = detector_box[0]
-                hint = latest[1] if latest is not None and abs(latest[0] - index) <= 3 else None
-            else:
-                hint = frame_box.get(index)
+            try:
+                hint = box_of(index) if user_kp is None else frame_box.get(index)
+            except _Stopped:  # the detector failed or the import was cancelled: its error is raised
+                return
             pair = tracker.push(frame, hint)
             if pair is not None:
                 waiting.append((last_index[0], index, pair))
@@ -251,12 +316,28 @@ def run_frontend(
 
     fi = np.asarray(frame_index, dtype=np.int64)
     T = len(fi)
+    warnings: list[str] = []
+    if T < stop - start:
+        warnings.append(
+            f"Only {T} of the {stop - start} frames that '{info.path}' states could be decoded (frames "
+            f"{start + T}..{stop - 1} are missing: the file is cut short or damaged); the import covers "
+            f"frames {start}..{start + T - 1}. Re-encode or re-copy the video to import all of it."
+        )
+    if user_kp is not None and crowd:
+        warnings.append(crowd)
     times = variable_frame_times(np.asarray(times_ms, dtype=np.float64) / 1000.0, info.fps)
     if user_kp is None:
         kp2d, person_valid = select_person([p.kp2d[None] if p.found else np.zeros((0, 21, 3)) for p in poses])
         kp2d = correct_keypoints(kp2d)  # BlazePose's hips and knees -> the SMPL-X joints the model reads
     else:  # chosen before reading; the video may have ended early
         kp2d, person_valid = kp_all[:T].copy(), ok_all[:T].copy()
+    off = ((kp2d[..., 2] > 0) & ~_inside(kp2d, W, H, margin=0.0)).any(axis=-1) & person_valid
+    kp2d = drop_off_image(kp2d, W, H)
+    if off.any():
+        warnings.append(
+            f"Keypoints fall outside the {W} x {H} picture on {int(off.sum())} of {T} frames (the person is "
+            "partly out of view, or the keypoints do not match this video); points far outside were ignored."
+        )
     box, box_ok = box_from_keypoints(kp2d)
     person_valid &= box_ok
     kp2d[~person_valid] = 0.0
@@ -297,6 +378,9 @@ def run_frontend(
     }
     for w in workers:
         timings[f"{w.name}_busy_s"] = w.busy_s
+    if user_kp is None and camera_source == "estimate":  # the tracker's wait for the detector's boxes
+        timings["camera_wait_s"] = state.get("wait_s", 0.0)
+        timings["camera_busy_s"] -= timings["camera_wait_s"]
     return Observations(
         fps=info.fps,
         frame_index=fi,
@@ -313,4 +397,5 @@ def run_frontend(
         source=info.path,
         timings=timings,
         times=times,
+        warnings=warnings,
     )

@@ -49,10 +49,19 @@ def _fourcc_name(code: float) -> str:
 
 
 def _open(path: str) -> cv2.VideoCapture:
+    from ..safe_paths import is_remote_path
+
+    if is_remote_path(path):  # before any file-system call (a UNC path would contact its host)
+        raise VideoError(
+            f"'{path}' is a network path or URL; WATCH reads local video files only. Copy the video to "
+            "this computer and give its local path."
+        )
     if not os.path.exists(path):
         raise VideoError(f"Video file not found: '{path}'. Check the path and that the drive is mounted.")
     if os.path.isdir(path):
         raise VideoError(f"'{path}' is a folder, not a video file. Pick a video file (.mp4, .mov, .mkv ...).")
+    if not os.path.isfile(path):
+        raise VideoError(f"'{path}' is not a regular file (a device or a pipe). Pick a video file.")
     if os.path.splitext(path)[1].lower() in _IMAGE_EXTENSIONS:
         raise VideoError(f"'{path}' is a still image, not a video. Pick a video file (.mp4, .mov, .mkv ...).")
     cap = cv2.VideoCapture(path, cv2.CAP_FFMPEG)

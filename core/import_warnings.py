@@ -1,0 +1,54 @@
+"""Warnings about an import's quality: things the user should know although the import worked.
+
+Two sources. The pipeline attaches what only the video showed (:func:`attach`): fewer frames
+decoded than the container states (a cut or damaged file), several people in view (and which one
+was taken), keypoints that fell outside the picture and were dropped. :func:`warnings_of` adds what
+the Result itself shows: the person found on fewer than half of the frames, keypoints outside the
+image. The attached ones live on the Result object for the session (a Result read back from its
+.npz has only the second kind); the CLI prints them, the operator reports them and the import's
+summary (watch_blender.import_summary) keeps them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_ATTR = "_watch_warnings"
+MIN_PERSON_RATIO = 0.5
+
+
+def attach(result, warnings: list[str]) -> None:
+    """Keep the pipeline's warnings with ``result`` (for this session)."""
+    setattr(result, _ATTR, list(getattr(result, _ATTR, [])) + [w for w in warnings if w])
+
+
+def result_warnings(result) -> list[str]:
+    """The warnings the Result's arrays themselves give."""
+    out = []
+    valid = np.asarray(result.valid, bool)
+    T = len(valid)
+    if T and valid.mean() < MIN_PERSON_RATIO:
+        out.append(
+            f"The person was found on only {int(valid.sum())} of {T} frames ({100 * valid.mean():.0f} %); "
+            "the motion between those frames is a guess. Trim the frame range to where the person is seen."
+        )
+    kp = np.asarray(result.kp2d, np.float64)
+    w, h = (float(x) for x in result.image_size)
+    seen = kp[..., 2] > 0
+    outside = seen & ((kp[..., 0] < 0) | (kp[..., 0] >= w) | (kp[..., 1] < 0) | (kp[..., 1] >= h))
+    n = int(outside.any(axis=-1).sum())
+    if n:
+        out.append(
+            f"Keypoints lie outside the {int(w)} x {int(h)} picture on {n} of {T} frames (the person is cut "
+            "off by the frame edge, or the keypoints do not belong to this video)."
+        )
+    return out
+
+
+def warnings_of(result) -> list[str]:
+    """Every warning of ``result``: the pipeline's (if attached) and the Result's own, no repeats."""
+    out: list[str] = []
+    for w in list(getattr(result, _ATTR, [])) + result_warnings(result):
+        if w not in out:
+            out.append(w)
+    return out
