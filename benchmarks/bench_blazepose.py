@@ -27,9 +27,9 @@ def render_frames(width: int, height: int, n: int) -> np.ndarray:
     from mathutils import Matrix
 
     from core.frames import camera_w_to_blender, points_w_to_b
-    from core.training.render.bodies import walking_body
-    from core.training.render.camera_paths import smooth_path
-    from core.training.render.scene import BodySpec, RoomSpec, build_scene
+    from training.render.bodies import walking_body
+    from training.render.camera_paths import smooth_path
+    from training.render.scene import BodySpec, RoomSpec, build_scene
 
     body = walking_body(n, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     R, c = smooth_path(n, pan_deg_s=6, start_deg=(0, -8, 0), shake_deg=0.3, seed=1)

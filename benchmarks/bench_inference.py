@@ -34,11 +34,11 @@ def _model(path: str | None) -> tuple[Path, str]:
         return DEFAULT_MODEL, "bundled"
     import torch
 
-    from core.training.export import export_onnx
-    from core.training.network import NetConfig, WatchNet
-    from core.training.train import load_config
+    from training.export import export_onnx
+    from training.network import NetConfig, WatchNet
+    from training.train import load_config
 
-    cfg = load_config(Path(__file__).resolve().parent.parent / "core/training/configs/cpu_small.toml")
+    cfg = load_config(Path(__file__).resolve().parent.parent / "training/configs/cpu_small.toml")
     torch.manual_seed(0)
     out = Path(tempfile.mkdtemp(prefix="watch_bench_")) / "untrained.onnx"
     return export_onnx(WatchNet(NetConfig(**cfg["model"])), out), "untrained cpu_small architecture"

@@ -50,7 +50,7 @@ def write_inputs(folder: str, frames: int, size: int) -> tuple[str, str]:
     os.replace(video + ".tmp.mp4", video)
 
     from core.frames import intrinsics_matrix, project_points
-    from core.training.render.bodies import walking_body
+    from training.render.bodies import walking_body
 
     period = 120
     body = walking_body(period, position=(0.0, 1.0, 6.0), cycles=1)
@@ -73,7 +73,7 @@ def model_path(cache: str, given: str | None) -> str | None:
     if not os.path.isfile(path):
         from model_helpers import tiny_net
 
-        from core.training.export import export_onnx
+        from training.export import export_onnx
 
         export_onnx(tiny_net(), path)
     return path

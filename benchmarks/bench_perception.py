@@ -24,9 +24,9 @@ sys.path.insert(0, ROOT)
 RENDER = """
 import sys, numpy as np
 sys.path.insert(0, {root!r})
-from core.training.render.bodies import walking_body
-from core.training.render.camera_paths import smooth_path
-from core.training.render.scene import BodySpec, render_clip
+from training.render.bodies import walking_body
+from training.render.camera_paths import smooth_path
+from training.render.scene import BodySpec, render_clip
 T, w, h = {T}, {w}, {h}
 f = 0.866 * w
 body = walking_body(T, position=(0.3, 1.5, 4.0), cycles=T / 30.0)

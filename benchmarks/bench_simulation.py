@@ -24,8 +24,8 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from core.training.simulation import CAMERA_KIND_NAMES, ClipPool, SimConfig, sample_window  # noqa: E402
-from core.training.simulation.synthetic import synthetic_clips  # noqa: E402
+from training.simulation import CAMERA_KIND_NAMES, ClipPool, SimConfig, sample_window  # noqa: E402
+from training.simulation.synthetic import synthetic_clips  # noqa: E402
 
 
 def main() -> None:
@@ -70,7 +70,7 @@ def main() -> None:
     if args.workers:
         import torch
 
-        from core.training.simulation.torch_dataset import SimulatedWindows, collate_to_tensors
+        from training.simulation.torch_dataset import SimulatedWindows, collate_to_tensors
 
         ds = SimulatedWindows(pool, args.length, SimConfig(), seed=0)
         loader = torch.utils.data.DataLoader(ds, batch_size=32, num_workers=args.workers,

@@ -3,8 +3,8 @@ with the fusion off, at its defaults, and with one setting changed at a time.
 
     .venv/bin/python benchmarks/fusion_variants.py [--folders cache/detector_mix cache/detector_mix2] [--model M.onnx]
 
-The folders are rendered clips with cached front-end observations (core.evaluation.rendered; the
-default ones are the training subjects' renders, core.training.detector_windows). Prints W-MPJPE100,
+The folders are rendered clips with cached front-end observations (evaluation.rendered; the
+default ones are the training subjects' renders, training.detector_windows). Prints W-MPJPE100,
 WA-MPJPE100, Jitter and foot sliding over the static and the moving clips. docs/BENCHMARK.md
 "Camera fusion" was made with this.
 """
@@ -21,9 +21,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import core.model.trajectory_fusion as fusion  # noqa: E402
-from core.evaluation import rendered  # noqa: E402
 from core.model.onnx_runner import WatchRunner  # noqa: E402
 from core.result import load_result  # noqa: E402
+from evaluation import rendered  # noqa: E402
 
 # (label, {module constant: value}); None: the fusion off
 VARIANTS: list[tuple[str, dict | None]] = [

@@ -5,9 +5,9 @@ figures of the truth and of each variant, so the GT-free figures can be read aga
 
     .venv/bin/python benchmarks/grounding_variants.py [--folders cache/valrender] [--variants N ...]
 
-The folders are rendered clips with cached front-end observations (core.evaluation.rendered). Use
-training-subject renders (``core.training.render.benchmark --split train``) to choose settings;
-the benchmark's test subjects are scored once, by core.evaluation.rendered. Prints means over the
+The folders are rendered clips with cached front-end observations (evaluation.rendered). Use
+training-subject renders (``training.render.benchmark --split train``) to choose settings;
+the benchmark's test subjects are scored once, by evaluation.rendered. Prints means over the
 clips (median for the travel ratio, over clips that travel >= 2 m).
 """
 
@@ -25,9 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import core.model.floor as floor  # noqa: E402
 import core.model.ground_solve as solve  # noqa: E402
 from core.default_body import default_rest_joints  # noqa: E402
-from core.evaluation import plausibility, rendered  # noqa: E402
 from core.model.onnx_runner import WatchRunner  # noqa: E402
 from core.result import load_result  # noqa: E402
+from evaluation import plausibility, rendered  # noqa: E402
 
 # (label, {(module, constant): value}); None: without the grounding
 VARIANTS: list[tuple[str, dict | None]] = [

@@ -22,12 +22,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from core.default_body import default_rest_joints  # noqa: E402
-from core.evaluation.evaluate import clip_motion, film_simulated, predicted_joints  # noqa: E402
-from core.evaluation.metrics import sequence_metrics  # noqa: E402
 from core.heading import heading_of, integrate_velocity  # noqa: E402
 from core.model.onnx_runner import WatchRunner  # noqa: E402
 from core.model.output_layout import CONDITION_NAMES  # noqa: E402
 from core.model.predict import run_model  # noqa: E402
+from evaluation.evaluate import clip_motion, film_simulated, predicted_joints  # noqa: E402
+from training.metrics import sequence_metrics  # noqa: E402
 
 ROWS = ("nothing", "R_hw", "heading of R_hw", "speed of v_h", "v_h", "pelvis trajectory")
 
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=450)
     ap.add_argument("--protocols", nargs="*", default=["static", "follow", "orbit"])
     args = ap.parse_args(argv)
-    from core.training.train import _motion_cache_loader
+    from training.train import _motion_cache_loader
 
     runner = WatchRunner(args.model, threads=1)
     motions = [clip_motion(c, args.frames) for c in _motion_cache_loader()(args.cache, "val")]

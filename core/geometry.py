@@ -186,10 +186,11 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
 
 
 def random_rotations(n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` uniformly distributed rotations (n, 3, 3), reproducible from ``rng``."""
-    from scipy.spatial.transform import Rotation  # training and tests only
-
-    return Rotation.random(n, random_state=rng).as_matrix()
+    """``n`` uniformly distributed rotations (n, 3, 3), reproducible from ``rng``: normalised
+    Gaussian quaternions, drawn as scipy's ``Rotation.random(n, random_state=rng)`` draws them (the
+    same rotations to 1e-15 and the same draws from ``rng``), without scipy, which core never imports."""
+    q = rng.normal(size=(n, 4))  # x, y, z, w as scipy orders them
+    return quat_to_matrix(q[:, [3, 0, 1, 2]])
 
 
 def slerp_quat(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -546,6 +546,8 @@ def root_locations(
     target_root_rest: np.ndarray,
     target_root_head: np.ndarray,
     motion_bone_head: np.ndarray | None = None,
+    floors: tuple[float, float] | None = None,
+    lift: np.ndarray | None = None,
 ) -> np.ndarray:
     """World head positions (T, 3) of the target's root-motion bone.
 
@@ -557,13 +559,98 @@ def root_locations(
     motion_bone_head (3,): the rest head of a separate bone that carries the translation (an
     ancestor of the pelvis bone whose chain down to it stays at rest, e.g. Rigify's torso); its
     head is returned instead, at its rest offset from the pelvis bone's head.
+    floors (source_floor, target_floor): world heights (Z) of the two grounds; the height is then
+    scaled about the floors instead of the rest hips: ``z_t(t) = target_floor + scale * (z_s(t) -
+    source_floor)`` (horizontal motion stays scaled about the rest hip centres). lift (T,): metres
+    added to the height (:func:`sole_lift`).
     """
     hips_t = np.asarray(target_hips_rest) + scale * (np.asarray(source_hips) - np.asarray(source_hips_rest))
+    if floors is not None:
+        hips_t[..., 2] = floors[1] + scale * (np.asarray(source_hips)[..., 2] - floors[0])
+    if lift is not None:
+        hips_t[..., 2] += np.asarray(lift, dtype=np.float64)
     off = np.asarray(target_root_rest).T @ (np.asarray(target_hips_rest) - np.asarray(target_root_head))
     head = hips_t - np.einsum("tab,b->ta", target_root_world, off)
     if motion_bone_head is not None:
         head = head - (np.asarray(target_root_head) - np.asarray(motion_bone_head))
     return head
+
+
+def attached_points(
+    posed: np.ndarray,
+    heads: np.ndarray,
+    rest: np.ndarray,
+    rest_heads: np.ndarray,
+    points_rest: np.ndarray,
+    bones: np.ndarray,
+) -> np.ndarray:
+    """Points rigidly attached to bones, posed: (T, P, 3) ``head_b + rot(P_b) R_b^T (p - h_b)``.
+
+    posed (T, K, 3, 3), heads (T, K, 3) posed bones; rest (K, 3, 3), rest_heads (K, 3);
+    points_rest (P, 3) the points at rest and bones (P,) the bone each hangs from (same space).
+    """
+    b = np.asarray(bones)
+    rel = np.einsum("pba,pb->pa", np.asarray(rest)[b], np.asarray(points_rest) - np.asarray(rest_heads)[b])
+    return heads[:, b] + np.einsum("tpab,pb->tpa", posed[:, b], rel)
+
+
+def sole_lift(
+    source_low: np.ndarray, target_low: np.ndarray, floors: tuple[float, float], scale: float
+) -> np.ndarray:
+    """(T,) height correction that stands the target's lowest sole where the source's is, scaled
+    about the floors: ``target_floor + scale * (source_low - source_floor) - target_low``.
+
+    source_low, target_low (T,) the lowest sole point's height of each body per frame (the
+    target's before the correction). On the source's stance frames (its lowest sole on its floor)
+    the target's lowest sole is then on the target's ground, whatever the proportions of its feet.
+    """
+    return floors[1] + scale * (np.asarray(source_low) - floors[0]) - np.asarray(target_low)
+
+
+def measure_floor(
+    lowest: np.ndarray, planted: np.ndarray | None, snap_to: float = 0.0, snap: float = 0.01
+) -> tuple[float, str]:
+    """The height of the floor that a body stands on, from its lowest sole point per frame.
+
+    lowest (T,) heights; planted (T,) bool (a foot in contact) or None. The median of the lowest
+    sole over the planted frames (the 5th percentile over all frames when fewer than 3 are planted);
+    within ``snap`` of ``snap_to`` (a grounded WATCH Result: its floor is z = 0) it is snap_to.
+    -> (height, how it was found).
+    """
+    low = np.asarray(lowest, dtype=np.float64)
+    on = np.zeros(len(low), bool) if planted is None else np.asarray(planted, dtype=bool)
+    if on.sum() >= 3:
+        h, how = float(np.median(low[on])), f"median lowest sole over {int(on.sum())} planted frames"
+    else:
+        h, how = float(np.percentile(low, 5)), "5th percentile of the lowest sole (no planted frames)"
+    if abs(h - snap_to) <= snap:
+        return float(snap_to), f"grounded (lowest sole {h - snap_to:+.3f} m from z = {snap_to:.3f})"
+    return h, f"not grounded: {how}, {h:+.3f} m"
+
+
+def detached_bones(source_index: np.ndarray, parents: np.ndarray) -> list[tuple[int, int]]:
+    """Mapped bones that do not hang under the bone of their SMPL-X parent joint (a foot parented
+    to the pelvis or the rig's root instead of the shin, as in many game rigs).
+
+    -> [(k, m)]: bone k, and m, the bone of k's nearest mapped SMPL-X ancestor joint, which is not
+    an ancestor of k in the rig; in SMPL-X joint order (parents first).
+    """
+    idx = np.asarray(source_index)
+    bone_of = {int(j): k for k, j in enumerate(idx) if j >= 0}
+    out = []
+    for j in sorted(bone_of):
+        a = PARENTS[j]
+        while a >= 0 and a not in bone_of:
+            a = PARENTS[a]
+        if a < 0:
+            continue
+        k, m = bone_of[j], bone_of[a]
+        p = int(parents[k])
+        while p >= 0 and p != m:
+            p = int(parents[p])
+        if p != m:
+            out.append((k, m))
+    return out
 
 
 def contact_spans(contact: np.ndarray, threshold: float = 0.5) -> np.ndarray:

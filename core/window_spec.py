@@ -1,8 +1,8 @@
 """The network's per-window arrays: names, per-frame shapes and meaning (DESIGN.md "Network I/O").
 
 One window is ``L`` frames at 30 Hz (L <= 120 in training, any length at inference). The
-simulation (core.training.simulation) produces dicts with exactly these keys; the network
-(core.training.network), the losses and the ONNX inference (core.model) consume them.
+simulation (training.simulation) produces dicts with exactly these keys; the network
+(training.network), the losses and the ONNX inference (core.model) consume them.
 Shapes below are per frame, so a window's array is ``(L,) + shape`` and a batch's ``(B, L) + shape``.
 Arrays are float32 unless the dtype column says otherwise.
 """

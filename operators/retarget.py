@@ -99,7 +99,11 @@ class WATCH_OT_retarget(bpy.types.Operator):
         )
         if rep.unmapped_joints:
             msg += f"; no bone for {', '.join(rep.unmapped_joints)}"
+        if rep.floor_note.startswith("not grounded"):
+            msg += f"; source floor {rep.floor_note}"
         self.report({"INFO"}, msg)
+        for w in rep.warnings:
+            self.report({"WARNING"}, f"{w.code}: {w.message}")
         return {"FINISHED"}
 
 

@@ -3,7 +3,7 @@
     python scripts/build_extension.py --platform linux-x64|windows-x64|macos-arm64|macos-x64|all --out dist/
 
 For each platform: copy the add-on's run-time files into build/extension/<platform>/ (the root
-__init__.py, watch_blender/, operators/, core/ without core/training, core/assets with the
+__init__.py and SHIPPED_PACKAGES: watch_blender/, operators/, core/ with core/assets: the
 default body, the BlazePose ONNX models and the WATCH model when present), download the wheels
 Blender does not bundle for that platform and for each Python that Blender versions use (3.11:
 Blender 4.2-5.0; 3.13: Blender 5.1+) into cache/wheels/, write the platform's
@@ -42,7 +42,7 @@ WATCH_MODEL = ROOT / "core" / "assets" / "watch_small.onnx"
 PYTHON_VERSIONS = ("3.11", "3.13")
 
 # What the run time imports beyond Blender's bundled Python (which has numpy). Pins match
-# requirements.txt. scipy is not shipped: core uses it only in training and tests.
+# requirements.txt. scipy is not shipped: only training and the tests use it.
 RUNTIME_WHEELS = {
     "onnxruntime": "1.32.0",
     "opencv-python-headless": "4.11.0.86",
@@ -75,6 +75,10 @@ PLATFORMS: dict[str, Platform] = {
     # onnxruntime stopped publishing x86_64 macOS wheels after 1.23.2 (macosx_13_0_x86_64).
     "macos-x64": Platform("macos-x64", ("macosx_13_0_x86_64",), (("onnxruntime", "1.23.2"),)),
 }
+
+# The packages the zip holds, beside the root __init__.py and the manifest. training/ and evaluation/
+# (torch, scipy, mocap, rendering, harnesses) sit beside them at the top level and are not shipped.
+SHIPPED_PACKAGES = ("core", "watch_blender", "operators")
 
 _IGNORE_NAMES = {"__pycache__", ".gitignore", ".DS_Store"}
 _IGNORE_SUFFIXES = (".pyc", ".pyo", ".tmp")
@@ -202,10 +206,7 @@ def serves_later_pythons(wheel_name: str) -> bool:
 
 
 def _ignore(directory: str, names: list[str]) -> set[str]:
-    skip = {n for n in names if n in _IGNORE_NAMES or n.endswith(_IGNORE_SUFFIXES)}
-    if Path(directory).resolve() == (ROOT / "core").resolve():
-        skip.add("training")  # torch, mocap and rendering: build-time only
-    return skip
+    return {n for n in names if n in _IGNORE_NAMES or n.endswith(_IGNORE_SUFFIXES)}
 
 
 def stage_sources(stage: Path) -> None:
@@ -214,7 +215,7 @@ def stage_sources(stage: Path) -> None:
         shutil.rmtree(stage)
     stage.mkdir(parents=True)
     shutil.copy2(ROOT / "__init__.py", stage / "__init__.py")
-    for pkg in ("core", "watch_blender", "operators"):
+    for pkg in SHIPPED_PACKAGES:
         shutil.copytree(ROOT / pkg, stage / pkg, ignore=_ignore)
     for extra in ("LICENSE", "LICENSE.txt", "LICENSE.md"):
         if (ROOT / extra).is_file():
@@ -321,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
         if not WATCH_MODEL.is_file():
             msg = f"{WATCH_MODEL.relative_to(ROOT)} is missing: the package will not run the video import"
             if args.require_model:
-                raise BuildError(msg + " (export it with `python -m core.training.export CKPT OUT.onnx`).")
+                raise BuildError(msg + " (export it with `python -m training.export CKPT OUT.onnx`).")
             log("WARNING: " + msg)
         built = []
         for name in names:

@@ -41,7 +41,7 @@ def main() -> int:
         f"[demo] imported {SAMPLE.name} in {time.perf_counter() - t0:.1f} s -> {blend}, {preview}, {result}"
     )
     if TRUTH.is_file():
-        from core.evaluation.evaluate import evaluate_result_files
+        from evaluation.evaluate import evaluate_result_files
 
         metrics = evaluate_result_files(str(result), str(TRUTH))
         print(

@@ -5,7 +5,7 @@ lowest sole point's height over time, the floor at 0).
 
     .venv/bin/python scripts/plausibility_images.py [--videos ../shared/data/realvideo] [--out docs/images]
 
-Needs the front end's cached observations (core.evaluation.plausibility --videos makes them).
+Needs the front end's cached observations (evaluation.plausibility --videos makes them).
 """
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     from core.default_body import default_rest_joints
-    from core.evaluation import plausibility
-    from core.evaluation.observation_cache import cached_observations
     from core.model.onnx_runner import WatchRunner
+    from evaluation import plausibility
+    from training.observation_cache import cached_observations
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--videos", default="../shared/data/realvideo")

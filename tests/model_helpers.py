@@ -34,7 +34,7 @@ class OracleRunner:
 def tiny_net(seed: int = 0, d_model: int = 32, layers: int = 2, motion_features: bool = False):  # noqa: ANN201
     import torch
 
-    from core.training.network import NetConfig, WatchNet
+    from training.network import NetConfig, WatchNet
 
     torch.manual_seed(seed)
     cfg = NetConfig(d_model=d_model, layers=layers, heads=2, dropout=0.0, motion_features=motion_features)
@@ -49,7 +49,7 @@ def tiny_net(seed: int = 0, d_model: int = 32, layers: int = 2, motion_features:
 @functools.lru_cache(maxsize=1)
 def tiny_model_path() -> Path:
     """Path of a tiny exported ONNX model (and its torch twin via :func:`tiny_net`)."""
-    from core.training.export import export_onnx
+    from training.export import export_onnx
 
     out = Path(tempfile.mkdtemp(prefix="watch_tiny_")) / "tiny.onnx"
     return export_onnx(tiny_net(), out)

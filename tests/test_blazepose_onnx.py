@@ -325,9 +325,9 @@ def render_test_clip() -> np.ndarray:
     from mathutils import Matrix
 
     from core.frames import camera_w_to_blender, points_w_to_b
-    from core.training.render.bodies import walking_body
-    from core.training.render.camera_paths import smooth_path
-    from core.training.render.scene import BodySpec, RoomSpec, build_scene
+    from training.render.bodies import walking_body
+    from training.render.camera_paths import smooth_path
+    from training.render.scene import BodySpec, RoomSpec, build_scene
 
     body = walking_body(T_CLIP, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     verts = body.vertices.copy()

@@ -302,8 +302,14 @@ _RIGIFY_SCRIPT = textwrap.dedent(
     rep = retarget.retarget(src, rig)
     org = {{j: "ORG-" + b for j, b in rig_maps.BUILTIN_MAPS["rigify_metarig"].items()}}
     d, p = t._compare(src, rig, org, (1, 12, 24))
+    import test_retarget_floor as tf
+    src2, stance = tf._source()
+    rep2 = retarget.retarget(src2, rig)
+    sole, _ = tf._stance_errors(src2, stance, rig, org)
     print("RESULT " + json.dumps(dict(map=rep.map_name, method=rep.method, d=d, p=p, calib=rep.calibration[1],
-                                      settings=rep.rig_settings)), flush=True)
+                                      settings=rep.rig_settings, warnings=[str(w) for w in rep.warnings],
+                                      sole=float(np.abs(sole).max()), sole_range=[float(sole.min()), float(sole.max())],
+                                      floors=[rep2.target_floor, tf.lowest_sole(rig, org, 1)[1]])), flush=True)
     os._exit(0)  # Blender hangs at interpreter exit after rigify_generate
     """
 )
@@ -324,3 +330,8 @@ def test_generated_rigify_rig_deform_chain_follows_source(tmp_path):
     assert res["calib"] < 0.01  # every control's parent follows the mapped controls rigidly
     assert res["d"] < DIRECTION_TOL_DEG and res["p"] < POSITION_TOL
     assert any("IK_FK" in s for s in res["settings"])
+    assert res["warnings"] == []  # every control hangs under its parent joint's control
+    # a grounded walk: the lowest sole (ORG feet, heel bone included) near the ground at stance frames.
+    # Measured 3.0 cm, not the 1 cm of the FK rigs: the FK controls' feet that the retarget stands
+    # on the ground lack Rigify's heel bone (docs/RETARGETING.md, Limits)
+    assert res["sole"] < 0.035

@@ -115,7 +115,9 @@ def test_zip_holds_the_runtime_files_and_only_the_needed_wheels(built):
               "core/assets/blazepose/pose_detection.onnx", "core/assets/blazepose/pose_landmark_full.onnx"):  # fmt: skip
         assert f in names, f
     assert ("core/assets/watch_small.onnx" in names) == WATCH_MODEL.is_file()
-    assert not [n for n in names if n.startswith(("core/training/", "tests/", "scripts/", "docs/", "cache/"))]
+    not_shipped = ("training/", "evaluation/", "core/training/", "core/evaluation/", "tests/", "scripts/",
+                   "benchmarks/", "docs/", "cache/")  # fmt: skip
+    assert not [n for n in names if n.startswith(not_shipped)]
     assert not [n for n in names if "__pycache__" in n or n.endswith(".pyc") or Path(n).name.startswith(".")]
 
 
@@ -132,9 +134,9 @@ def _render_walk(path: Path, T: int = VIDEO_FRAMES, W: int = 640, H: int = 360) 
     from mathutils import Matrix
 
     from core.frames import camera_w_to_blender, points_w_to_b
-    from core.training.render.bodies import walking_body
-    from core.training.render.camera_paths import smooth_path
-    from core.training.render.scene import BodySpec, RoomSpec, build_scene
+    from training.render.bodies import walking_body
+    from training.render.camera_paths import smooth_path
+    from training.render.scene import BodySpec, RoomSpec, build_scene
 
     body = walking_body(T, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     R, c = smooth_path(T, pan_deg_s=6, start_deg=(0, -8, 0), shake_deg=0.3, seed=1)

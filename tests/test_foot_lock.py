@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 from model_helpers import oracle_outputs
 
-from core.evaluation.synthetic import synthetic_sequence
 from core.geometry import axis_angle_to_matrix, rotation_angle, sixd_to_matrix
 from core.model.decoder import decode
 from core.model.foot_lock import (
@@ -20,6 +19,7 @@ from core.model.foot_lock import (
 from core.model.output_layout import CONTACT_JOINTS
 from core.model.smoothing import gaussian_smooth
 from core.skeleton import forward_kinematics
+from training.synthetic import synthetic_sequence
 
 
 def _walk_in_place(T: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -187,3 +187,15 @@ def test_turns_to_dot_reach_the_target_dot_product() -> None:
     for k in range(2):
         R = axis_angle_to_matrix(axis * roots[:, k : k + 1])
         np.testing.assert_allclose(np.einsum("ni,nij,nj->n", u, R, v), target, atol=1e-9)
+
+
+def test_random_rotations_are_scipys_without_scipy():
+    """core.geometry.random_rotations draws what scipy's Rotation.random drew (core imports no scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    for seed, n in ((0, 1), (1, 7), (2, 500)):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        R = geometry.random_rotations(n, a)
+        assert np.allclose(R, Rotation.random(n, random_state=b).as_matrix(), atol=1e-12)
+        assert a.random() == b.random()  # the same draws from the generator
+        assert np.allclose(R @ np.swapaxes(R, -1, -2), np.eye(3), atol=1e-12)

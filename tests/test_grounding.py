@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from core.default_body import default_rest_joints
-from core.evaluation.metrics import path_length
 from core.geometry import rot_x, rot_y, rot_z
 from core.heading import integrate_velocity, local_velocity
 from core.model import floor as floor_mod
@@ -24,6 +23,7 @@ from core.model.grounding import ground_motion
 from core.result import load_result
 from core.skeleton import forward_kinematics
 from core.soles import sole_points
+from training.metrics import path_length
 
 REST = default_rest_joints()[:22]
 

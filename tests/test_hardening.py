@@ -57,7 +57,7 @@ def _fresh():
 
 def body_keypoints(T: int, size: tuple[int, int], depth: float = 6.0, cycles: float = 1.0) -> np.ndarray:
     """(T, 21, 3) pixels + conf of a walking body seen by a static camera that fits it in ``size``."""
-    from core.training.render.bodies import walking_body
+    from training.render.bodies import walking_body
 
     w, h = size
     body = walking_body(T, position=(0.0, 0.9, depth), cycles=cycles)
@@ -102,8 +102,8 @@ def fails_cleanly(exc, match, fn, *a, **k):
 @pytest.fixture(scope="module")
 def person(tmp_path_factory):
     """A walking body filmed by a static camera: in view for T_SEEN frames, then gone."""
-    from core.training.render.bodies import walking_body
-    from core.training.render.scene import BodySpec, render_clip
+    from training.render.bodies import walking_body
+    from training.render.scene import BodySpec, render_clip
 
     out = tmp_path_factory.mktemp("person")
     T = T_SEEN + T_GONE

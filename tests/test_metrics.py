@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from model_helpers import OracleRunner, oracle_outputs
 
-from core.evaluation import metrics as M
-from core.evaluation.evaluate import ROWS, Row, evaluate_protocols, evaluate_sequence, format_table
-from core.evaluation.synthetic import film, procedural_motion, synthetic_sequence
 from core.geometry import random_rotations, rot_y
+from evaluation.evaluate import ROWS, Row, evaluate_protocols, evaluate_sequence, format_table
+from training import metrics as M
+from training.synthetic import film, procedural_motion, synthetic_sequence
 
 
 def _walk(T: int = 250, seed: int = 0) -> np.ndarray:
@@ -115,8 +115,8 @@ def test_harness_scores_an_oracle_near_zero_and_ablations_differently() -> None:
 
 
 def test_harness_films_with_the_training_simulation_too() -> None:
-    pytest.importorskip("core.training.simulation")
-    from core.evaluation.evaluate import film_simulated
+    pytest.importorskip("training.simulation")
+    from evaluation.evaluate import film_simulated
 
     motion = procedural_motion(150, np.random.default_rng(2))
     for protocol in ("follow", "handheld"):

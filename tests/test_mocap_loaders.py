@@ -13,16 +13,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from core.errors import InputFormatError
-from core.training.mocap.asf_amc import load_asf_amc, parse_asf
-from core.training.mocap.bvh import load_bvh, parse_bvh
-from core.training.mocap.library import (
+from training.mocap.asf_amc import load_asf_amc, parse_asf
+from training.mocap.bvh import load_bvh, parse_bvh
+from training.mocap.library import (
     build_motion_cache,
     discover_sources,
     load_motion_cache,
     motion_kind,
     read_index,
 )
-from core.training.mocap.source import CMU_UNIT_M, read_text
+from training.mocap.source import CMU_UNIT_M, read_text
 
 DATA = Path(__file__).parent / "data" / "mocap"
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap"

@@ -7,13 +7,13 @@ import pytest
 from model_helpers import OracleRunner, oracle_outputs
 
 from core.errors import InputFormatError
-from core.evaluation.synthetic import synthetic_sequence
 from core.geometry import rot_y, sixd_to_matrix
 from core.heading import body_angular_velocity
 from core.model.conditions import decoded_to_native, net_times, observations_to_conditions, resample_masked
 from core.model.decoder import decode
 from core.model.output_layout import CONDITION_NAMES
 from core.model.predict import apply_ablation, predict
+from training.synthetic import synthetic_sequence
 
 
 def _observations(seq: dict[str, np.ndarray], fps: float = 30.0) -> dict:

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from model_helpers import oracle_outputs
 
-from core.evaluation.synthetic import PROTOCOLS, synthetic_sequence
 from core.geometry import rotation_angle
 from core.model.decoder import decode, transl_from_bbox_feature
 from core.model.output_layout import OUTPUT_SIZE, split_outputs
+from training.synthetic import PROTOCOLS, synthetic_sequence
 
 
 def _deg(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -34,8 +34,8 @@ def test_decoding_targets_recovers_ground_truth(protocol: str) -> None:
 
 
 def test_decoder_agrees_with_the_training_simulation() -> None:
-    sim = pytest.importorskip("core.training.simulation")
-    from core.training.simulation.synthetic import synthetic_clips
+    sim = pytest.importorskip("training.simulation")
+    from training.simulation.synthetic import synthetic_clips
 
     clips = synthetic_clips(np.random.default_rng(0), count=3, num_frames=200)
     for i in range(3):

@@ -148,7 +148,7 @@ def test_bundled_model_is_valid_and_small() -> None:
 def test_motion_features_export_and_match_torch(tmp_path) -> None:  # noqa: ANN001
     """The motion-feature branch (frame differences computed in the graph) exports with dynamic
     length and agrees with torch, including across invalid frames and missing keypoints."""
-    from core.training.export import export_onnx
+    from training.export import export_onnx
 
     net = tiny_net(motion_features=True)
     r = WatchRunner(export_onnx(net, tmp_path / "motion.onnx"), threads=1)
@@ -164,7 +164,7 @@ def test_motion_features_export_and_match_torch(tmp_path) -> None:  # noqa: ANN0
         assert np.abs(got - ref).max() < 1e-4
     # the branch reads frame differences: a constant offset of every frame's keypoints leaves them
     # alone, while moving one frame changes the neighbours' features
-    from core.training.network import motion_features
+    from training.network import motion_features
 
     kp = torch.from_numpy(_conditions(6, 1)["kp2d"])[None]
     kp[..., 2] = 1.0

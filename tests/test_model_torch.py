@@ -9,15 +9,15 @@ torch = pytest.importorskip("torch")
 
 from model_helpers import oracle_outputs, tiny_net  # noqa: E402
 
-from core.evaluation.synthetic import synthetic_sequence  # noqa: E402
 from core.model import decoder as npdec  # noqa: E402
 from core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE, OUTPUT_SLICES  # noqa: E402
 from core.skeleton import forward_kinematics  # noqa: E402
-from core.training import decoder_torch as dt  # noqa: E402
-from core.training.losses import watch_loss  # noqa: E402
-from core.training.network import apply_rope, rope_tables  # noqa: E402
-from core.training.train import collate, forward  # noqa: E402
 from core.window_spec import CONDITIONS  # noqa: E402
+from training import decoder_torch as dt  # noqa: E402
+from training.losses import watch_loss  # noqa: E402
+from training.network import apply_rope, rope_tables  # noqa: E402
+from training.synthetic import synthetic_sequence  # noqa: E402
+from training.train import collate, forward  # noqa: E402
 
 
 def _batch(n: int = 3, T: int = 48, seed: int = 0) -> dict:
@@ -156,7 +156,7 @@ def _overfit() -> None:
 
 
 def test_the_body_pose_factor_weights_only_its_own_term() -> None:
-    from core.training.losses import LossWeights
+    from training.losses import LossWeights
 
     batch = _batch(2)
     pred = torch.zeros(2, 48, OUTPUT_SIZE)

@@ -10,9 +10,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from core.training import train as T  # noqa: E402
+from training import train as T  # noqa: E402
 
-CONFIG = Path(__file__).resolve().parent.parent / "core" / "training" / "configs" / "cpu_small.toml"
+CONFIG = Path(__file__).resolve().parent.parent / "training" / "configs" / "cpu_small.toml"
 
 
 def _cfg(tmp: Path, name: str) -> dict:
@@ -25,9 +25,9 @@ def _cfg(tmp: Path, name: str) -> dict:
 
 
 def test_both_configs_parse_into_the_network_and_loss_settings() -> None:
-    from core.training.losses import LossWeights
-    from core.training.network import NetConfig
-    from core.training.simulation import SimConfig
+    from training.losses import LossWeights
+    from training.network import NetConfig
+    from training.simulation import SimConfig
 
     names = sorted(p.name for p in CONFIG.parent.glob("*.toml"))
     assert {"cpu_small.toml", "gpu_large.toml", "cpu_motion_features.toml", "cpu_lm3d.toml"} <= set(names)
@@ -73,7 +73,7 @@ def test_training_runs_logs_and_resumes_exactly(tmp_path: Path) -> None:
 def test_exported_checkpoint_loads_in_onnxruntime(tmp_path: Path) -> None:
     pytest.importorskip("onnxscript")
     from core.model.model_file import load_model
-    from core.training import export
+    from training import export
 
     T.main(["--config", str(CONFIG), "--fresh", "--max-steps", "1", "--set", "data.source=synthetic",
             "--set", "model.d_model=32", "--set", "model.layers=1", "--set", "data.window=16",
@@ -108,7 +108,7 @@ def test_init_from_adds_the_motion_branch_as_a_no_op(tmp_path: Path) -> None:
     """train.init_from loads a checkpoint without the motion branch into a model with it: the
     outputs are unchanged until training moves the branch, the step carries on, and a checkpoint
     of another shape is refused."""
-    from core.training.network import NetConfig, WatchNet
+    from training.network import NetConfig, WatchNet
 
     base = T.train(_cfg(tmp_path, "base"), fresh=True, quiet=True)
     old = torch.load(base["checkpoint"], weights_only=False)

@@ -222,8 +222,8 @@ def test_camera_sources_agree_with_conventions(tmp_path):
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
     pytest.importorskip("bpy")
-    from core.training.render.camera_paths import smooth_path
-    from core.training.render.scene import render_clip
+    from training.render.camera_paths import smooth_path
+    from training.render.scene import render_clip
 
     out = tmp_path_factory.mktemp("camera_clips")
     specs = {

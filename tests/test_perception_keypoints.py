@@ -102,9 +102,9 @@ def test_keypoint_files(tmp_path):
 @pytest.fixture(scope="module")
 def body_clip(tmp_path_factory):
     pytest.importorskip("bpy")
-    from core.training.render.bodies import walking_body
-    from core.training.render.camera_paths import smooth_path
-    from core.training.render.scene import BodySpec, render_clip
+    from training.render.bodies import walking_body
+    from training.render.camera_paths import smooth_path
+    from training.render.scene import BodySpec, render_clip
 
     out = tmp_path_factory.mktemp("body_clip")
     T = T_SEEN + T_GONE

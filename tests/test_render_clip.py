@@ -1,6 +1,6 @@
 """The clip renderer's ground truth against its own pixels, FK and projection; the benchmark plan.
 
-A procedural walk (core.evaluation.synthetic) on the CC0 body is rendered with bpy (Workbench) to a
+A procedural walk (training.synthetic) on the CC0 body is rendered with bpy (Workbench) to a
 tiny H.264 clip, and once more with the body hidden (the empty stage). Pixels that differ are the
 body; the truth's projected pelvis and keypoints must land on them, and the same points moved
 sideways by a few body widths must not (so the check can fail). The truth's joints must be the
@@ -16,16 +16,16 @@ import cv2
 import numpy as np
 import pytest
 
-from core.evaluation.synthetic import procedural_motion
 from core.frames import fov_to_focal, intrinsics_matrix, project_points
 from core.keypoint_layout import keypoints_3d
 from core.perception.video import iter_frames
 from core.result import load_result, result_joints_world
 from core.skeleton import forward_kinematics
-from core.training.render import benchmark
-from core.training.render.clip_truth import ClipMotion, anchored, at_fps, truth_result
-from core.training.simulation.cameras import look_at
-from core.training.simulation.targets import contact_labels
+from training.render import benchmark
+from training.render.clip_truth import ClipMotion, anchored, at_fps, truth_result
+from training.simulation.cameras import look_at
+from training.simulation.targets import contact_labels
+from training.synthetic import procedural_motion
 
 W, H, T = 160, 90, 8
 
@@ -49,7 +49,7 @@ def _read(path: str) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    from core.training.render.clip_render import RenderSettings, render_clip, render_result, truth_path
+    from training.render.clip_render import RenderSettings, render_clip, render_result, truth_path
 
     out = tmp_path_factory.mktemp("render")
     motion = _walk(T)
@@ -203,8 +203,8 @@ def test_every_protocol_finds_a_shot_that_keeps_the_person_in_view(protocol):
 
 
 def test_benchmark_builds_and_resumes(tmp_path, monkeypatch):
-    from core.training import mocap
-    from core.training.render.clip_render import RenderSettings
+    from training import mocap
+    from training.render.clip_render import RenderSettings
 
     clips = [_FakeClip("91_01", _walk(14, seed=4))]
     monkeypatch.setattr(mocap, "load_motion_cache", lambda cache, split: clips if split == "val" else [])

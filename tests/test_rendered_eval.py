@@ -1,4 +1,4 @@
-"""The rendered-benchmark harness (core.evaluation.rendered): perfect Results score zero, the
+"""The rendered-benchmark harness (evaluation.rendered): perfect Results score zero, the
 simulation films a given camera, and the whole chain runs on a small benchmark rendered with bpy."""
 
 from __future__ import annotations
@@ -8,13 +8,13 @@ import json
 import numpy as np
 import pytest
 
-from core.evaluation.evaluate import net_rate_step, score_results
-from core.evaluation.synthetic import procedural_motion
 from core.frames import fov_to_focal
 from core.result import save_result
-from core.training.render.clip_truth import ClipMotion, anchored, truth_result
-from core.training.simulation import Motion, film_motion
-from core.training.simulation.cameras import CameraTrack, Intrinsics, look_at
+from evaluation.evaluate import net_rate_step, score_results
+from training.render.clip_truth import ClipMotion, anchored, truth_result
+from training.simulation import Motion, film_motion
+from training.simulation.cameras import CameraTrack, Intrinsics, look_at
+from training.synthetic import procedural_motion
 
 W, H = 320, 180
 
@@ -70,7 +70,7 @@ def test_film_motion_films_the_given_camera_and_motion() -> None:
 @pytest.fixture(scope="module")
 def small_benchmark(tmp_path_factory):
     """Two rendered clips (static and panning) of a procedural walk, 1 s each, as the benchmark lays them out."""
-    from core.training.render.clip_render import RenderSettings, render_clip, truth_path
+    from training.render.clip_render import RenderSettings, render_clip, truth_path
 
     out = tmp_path_factory.mktemp("bench")
     clips = []
@@ -92,8 +92,8 @@ def small_benchmark(tmp_path_factory):
 
 
 def test_the_harness_scores_every_row_on_a_rendered_benchmark(small_benchmark) -> None:
-    from core.evaluation import rendered
     from core.model.onnx_runner import WatchRunner
+    from evaluation import rendered
 
     table, info = rendered.evaluate_benchmark(str(small_benchmark), WatchRunner(), log=lambda *_: None)
     assert set(table) == {"static", "panning", rendered.ALL_MOVING}
@@ -115,7 +115,7 @@ def test_the_harness_scores_every_row_on_a_rendered_benchmark(small_benchmark) -
 
 def test_a_folder_without_a_benchmark_says_how_to_make_one(tmp_path) -> None:
     from core.errors import InputFormatError
-    from core.evaluation import rendered
+    from evaluation import rendered
 
     with pytest.raises(InputFormatError, match="render the benchmark first"):
         rendered.load_index(str(tmp_path))
@@ -125,10 +125,10 @@ def test_a_folder_without_a_benchmark_says_how_to_make_one(tmp_path) -> None:
 
 
 def test_the_noise_fit_moves_the_simulation_towards_the_measured_residuals() -> None:
-    from core.training.simulation import SimConfig, sample_window
-    from core.training.simulation.noise_fit import fit_noise, overrides_toml
-    from core.training.simulation.observations import KP_NOISE_FACTOR
-    from core.training.simulation.synthetic import synthetic_clips
+    from training.simulation import SimConfig, sample_window
+    from training.simulation.noise_fit import fit_noise, overrides_toml
+    from training.simulation.observations import KP_NOISE_FACTOR
+    from training.simulation.synthetic import synthetic_clips
 
     sim = [{"kp_error_over_box": [0.01] * 21, "swap_frames": 0.004, "missing_in_view": 0.03}] * 3
     real = [{"kp_error_over_box": [0.02] * 10 + [0.01] * 11, "swap_frames": 0.06, "missing_in_view": 0.0,
@@ -153,10 +153,10 @@ def test_the_noise_fit_moves_the_simulation_towards_the_measured_residuals() -> 
 
 
 def test_the_lm3d_noise_fit_recovers_the_noise_the_simulation_was_given() -> None:
-    from core.evaluation.rendered import lm3d_residuals, truth_landmarks
-    from core.training.simulation import SimConfig
-    from core.training.simulation.noise_fit import fit_lm3d_noise
-    from core.training.simulation.observations import lm3d_cue
+    from evaluation.rendered import lm3d_residuals, truth_landmarks
+    from training.simulation import SimConfig
+    from training.simulation.noise_fit import fit_lm3d_noise
+    from training.simulation.observations import lm3d_cue
 
     truth, _ = _truth(150)
     rel = truth_landmarks(truth)
@@ -188,10 +188,10 @@ def test_the_lm3d_noise_fit_recovers_the_noise_the_simulation_was_given() -> Non
 
 
 def test_the_fits_recover_how_far_the_simulated_detector_moves_the_limbs() -> None:
-    from core.evaluation.rendered import detector_residuals, simulated_detector
-    from core.training.simulation import SimConfig
-    from core.training.simulation.noise_fit import fit_lm3d_noise, fit_noise
-    from core.training.simulation.observations import KP_NOISE_FACTOR
+    from evaluation.rendered import detector_residuals, simulated_detector
+    from training.simulation import SimConfig
+    from training.simulation.noise_fit import fit_lm3d_noise, fit_noise
+    from training.simulation.observations import KP_NOISE_FACTOR
 
     truth, _ = _truth(240)
     kp_shrink, lm_shrink = np.full(21, 0.9), np.full(21, 0.8)
@@ -215,9 +215,9 @@ def test_the_fits_recover_how_far_the_simulated_detector_moves_the_limbs() -> No
 
 
 def test_the_fit_recovers_how_often_the_simulated_detector_flips_the_body_front_to_back() -> None:
-    from core.evaluation.rendered import detector_residuals, simulated_detector
-    from core.training.simulation import SimConfig
-    from core.training.simulation.noise_fit import fit_facing_flips, fit_noise
+    from evaluation.rendered import detector_residuals, simulated_detector
+    from training.simulation import SimConfig
+    from training.simulation.noise_fit import fit_facing_flips, fit_noise
 
     motion = _walk(240)
     fits = {}
@@ -241,9 +241,9 @@ def test_the_fit_recovers_how_often_the_simulated_detector_flips_the_body_front_
 
 
 def test_the_fit_recovers_the_simulated_detectors_confidences() -> None:
-    from core.evaluation.rendered import detector_residuals, simulated_detector
-    from core.training.simulation import SimConfig
-    from core.training.simulation.noise_fit import fit_confidence, fit_noise
+    from evaluation.rendered import detector_residuals, simulated_detector
+    from training.simulation import SimConfig
+    from training.simulation.noise_fit import fit_confidence, fit_noise
 
     truth, _ = _truth(240)
     q = np.tile(np.linspace(0.6, 1.0, 11), (21, 1))
@@ -268,10 +268,10 @@ def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets
     from core.heading import yaw_angle
     from core.model.conditions import observations_to_conditions
     from core.result import load_result
-    from core.training.detector_windows import detector_window, load_detector_clips
-    from core.training.simulation import SimConfig, sample_window
-    from core.training.simulation.synthetic import synthetic_clips
-    from core.training.train import make_sampler
+    from training.detector_windows import detector_window, load_detector_clips
+    from training.simulation import SimConfig, sample_window
+    from training.simulation.synthetic import synthetic_clips
+    from training.train import make_sampler
 
     clips = load_detector_clips([str(small_benchmark)], log=lambda *_: None)
     assert [c.name for c in clips] == ["c0_static", "c1_panning"]
@@ -316,8 +316,8 @@ def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets
 
 
 def test_camera_fusion_holds_a_tripod_camera_and_keeps_the_body_on_the_picture(small_benchmark) -> None:
-    from core.evaluation import rendered
     from core.model.onnx_runner import WatchRunner
+    from evaluation import rendered
 
     clip = rendered.load_index(str(small_benchmark))[0]
     assert clip["protocol"] == "static"

@@ -11,11 +11,11 @@ from core.default_body import default_rest_joints
 from core.frames import W_TO_B
 from core.geometry import axis_angle_to_matrix, rot_x, rotation_angle
 from core.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, forward_kinematics
-from core.training.mocap.amass_npz import load_amass_npz
-from core.training.mocap.asf_amc import load_asf_amc
-from core.training.mocap.bvh import load_bvh
-from core.training.mocap.retarget import FOOT_JOINTS, GROUPS, retarget, two_bone_middle
-from core.training.mocap.source import SourceMotion
+from training.mocap.amass_npz import load_amass_npz
+from training.mocap.asf_amc import load_asf_amc
+from training.mocap.bvh import load_bvh
+from training.mocap.retarget import FOOT_JOINTS, GROUPS, retarget, two_bone_middle
+from training.mocap.source import SourceMotion
 
 DATA = Path(__file__).parent / "data" / "mocap"
 REST = default_rest_joints()

@@ -1,4 +1,4 @@
-"""Tests of the training-window simulation (core.training.simulation) on synthetic motion."""
+"""Tests of the training-window simulation (training.simulation) on synthetic motion."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from core.heading import (
 )
 from core.keypoint_layout import keypoints_3d
 from core.skeleton import MIRROR_INDEX, forward_kinematics
-from core.training.simulation import (
+from training.simulation import (
     CAMERA_KIND_NAMES,
     CONTACT_MIRROR,
     ClipPool,
@@ -34,8 +34,8 @@ from core.training.simulation import (
     window_for_seed,
     window_keys,
 )
-from core.training.simulation.augment import clip_quaternions
-from core.training.simulation.synthetic import (
+from training.simulation.augment import clip_quaternions
+from training.simulation.synthetic import (
     rest_skeleton,
     synthetic_clips,
     synthetic_motion,
@@ -369,7 +369,7 @@ def test_collate_and_bad_input():
 
 def test_torch_datasets_seed_workers_apart():
     torch = pytest.importorskip("torch")
-    from core.training.simulation.torch_dataset import FixedWindows, SimulatedWindows, collate_to_tensors
+    from training.simulation.torch_dataset import FixedWindows, SimulatedWindows, collate_to_tensors
 
     clips = synthetic_clips(np.random.default_rng(5), 3, 90)
     ds = SimulatedWindows(clips, length=48, seed=7, limit=2)
@@ -397,8 +397,8 @@ def test_keypoints_follow_the_posed_skeleton():
 
 
 def test_correlated_keypoint_noise_lasts_as_long_as_configured():
-    from core.training.simulation.cameras import Intrinsics, ar1_noise
-    from core.training.simulation.observations import detect_keypoints
+    from training.simulation.cameras import Intrinsics, ar1_noise
+    from training.simulation.observations import detect_keypoints
 
     x = ar1_noise(np.random.default_rng(0), (20000, 4), 6.0)
     ac5 = np.mean([np.corrcoef(x[:-5, i], x[5:, i])[0, 1] for i in range(4)])
@@ -424,8 +424,8 @@ def test_correlated_keypoint_noise_lasts_as_long_as_configured():
 def test_front_back_flips_come_as_often_as_configured_by_view_and_mirror_both_cues():
     from core.geometry import rot_y
     from core.keypoint_layout import MIRROR
-    from core.training.simulation.cameras import Intrinsics
-    from core.training.simulation.observations import detect_keypoints, facing_flips, lm3d_cue, view_angle
+    from training.simulation.cameras import Intrinsics
+    from training.simulation.observations import detect_keypoints, facing_flips, lm3d_cue, view_angle
 
     # the body faces W's +Z; a camera looking down +Z sees its back, one turned about Y its face
     body, cam = np.eye(3)[None], np.eye(3)[None]
@@ -461,7 +461,7 @@ def test_front_back_flips_come_as_often_as_configured_by_view_and_mirror_both_cu
 def test_calibrated_confidences_follow_the_keypoints_distribution_and_the_error_as_weakly_as_asked():
     from scipy.stats import spearmanr
 
-    from core.training.simulation.observations import CONF_LEVELS, calibrated_confidence
+    from training.simulation.observations import CONF_LEVELS, calibrated_confidence
 
     T, K = 20000, 3
     q = np.array([np.linspace(0.2, 1.0, 11), np.full(11, 0.99), np.linspace(0.5, 0.9, 11)])

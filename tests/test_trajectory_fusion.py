@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 from model_helpers import oracle_outputs
 
-from core.evaluation.synthetic import synthetic_sequence
 from core.geometry import axis_angle_to_matrix
 from core.model.decoder import decode
 from core.model.predict import parallax_measured
 from core.model.trajectory_fusion import fuse_trajectories
+from training.synthetic import synthetic_sequence
 
 
 def _scene(T: int, seed: int) -> dict[str, np.ndarray]:

@@ -26,12 +26,29 @@ from .animation_keys import ActionWriter
 
 rig_maps = core_module("rig_maps")
 geometry = core_module("geometry")
+soles = core_module("soles")
+keypoint_layout = core_module("keypoint_layout")
+blender_pose = core_module("blender_pose")
 
 MAP_PROPERTY = "watch_retarget_map"  # JSON {"map": name, "bones": {smplx_joint: target_bone}} on the target
 CONTACT_PROPS = ("watch_contact_left_ankle", "watch_contact_left_foot", "watch_contact_right_ankle",
                  "watch_contact_right_foot")  # fmt: skip
 CONTACT_JOINTS = ("left_ankle", "left_foot", "right_ankle", "right_foot")
 METHODS = ("AUTO", "FK", "EVALUATED")
+SOLE_SIDES = (("left_ankle", "left_foot"), ("right_ankle", "right_foot"))
+DETACHED = "DETACHED_BONE"  # RetargetWarning.code: a mapped bone not under its SMPL-X parent's bone
+
+
+@dataclass
+class RetargetWarning:
+    """Something the retarget did differently from the plain bake, for the caller to report."""
+
+    code: str  # DETACHED, ...
+    bone: str
+    message: str
+
+    def __str__(self) -> str:
+        return self.message
 
 
 @dataclass
@@ -49,6 +66,10 @@ class RetargetReport:
     rig_settings: list[str] = field(default_factory=list)  # 'bone["prop"]' set from RIG_SETTINGS
     # EVALUATED: the bone whose parent follows the mapped bones least rigidly, and by how much (deg)
     calibration: tuple[str, float] = ("", 0.0)
+    warnings: list[RetargetWarning] = field(default_factory=list)
+    source_floor: float = 0.0  # world Z of the source's floor (measured from its planted frames)
+    target_floor: float = 0.0  # world Z of the target's ground (its feet's lowest point at rest)
+    floor_note: str = ""  # how the source's floor was found
 
 
 # --- reading armatures -----------------------------------------------------------------------
@@ -369,8 +390,8 @@ def _calibrated_quaternions(target, rig, W_arm, mapped, motion_k, eff, X) -> np.
 def _location_channel(head_arm: np.ndarray, rig, k: int, parent_pose: np.ndarray | None) -> np.ndarray:
     """Bone k's location (T,3) that puts its head on head_arm (T,3) (armature space).
 
-    ``head = P_p Rest_p^-1 (h + R loc)``; parent_pose (4,4) is the parent's pose matrix, which the
-    bake holds still (None: the parent at rest, or no parent).
+    ``head = P_p Rest_p^-1 (h + R loc)``; parent_pose is the parent's pose matrix, (4,4) when the
+    bake holds it still or (T,4,4) per frame (None: the parent at rest, or no parent).
     """
     h, R = rig.heads[k], rig.rest[k]
     p = rig.parents[k]
@@ -379,8 +400,131 @@ def _location_channel(head_arm: np.ndarray, rig, k: int, parent_pose: np.ndarray
     Rest_p = np.eye(4)
     Rest_p[:3, :3], Rest_p[:3, 3] = rig.rest[p], rig.heads[p]
     A = Rest_p @ np.linalg.inv(parent_pose)
-    local = head_arm @ A[:3, :3].T + A[:3, 3]
+    local = np.einsum("...ab,...b->...a", A[..., :3, :3], head_arm) + A[..., :3, 3]
     return (local - h) @ R
+
+
+def _fk_pose(rig, quats, motion_head_arm, motion_k, motion_parent, detached):
+    """The target posed by the FK model: (locations (T,K,3), rotations (T,K,3,3), heads (T,K,3)).
+
+    The motion bone's head goes to motion_head_arm (T,3); each detached bone k (hung elsewhere
+    than under m, its SMPL-X parent's bone) gets the location that puts its head where m's chain
+    carries it: ``head_m + rot(P_m) R_m^T (h_k - h_m)``, so it is driven in the world.
+    """
+    T, K = quats.shape[:2]
+    locs = np.zeros((T, K, 3))
+    locs[:, motion_k] = _location_channel(motion_head_arm, rig, motion_k, motion_parent)
+    posed, heads = rig_maps.blender_fk(quats, locs, rig.rest, rig.heads, rig.parents)
+    for k, m in detached:
+        want = heads[:, m] + np.einsum(
+            "tab,b->ta", posed[:, m], rig.rest[m].T @ (rig.heads[k] - rig.heads[m])
+        )
+        p = rig.parents[k]
+        P = None
+        if p >= 0:
+            P = np.broadcast_to(np.eye(4), (T, 4, 4)).copy()
+            P[:, :3, :3], P[:, :3, 3] = posed[:, p], heads[:, p]
+        locs[:, k] = _location_channel(want, rig, k, P)
+        posed, heads = rig_maps.blender_fk(quats, locs, rig.rest, rig.heads, rig.parents)
+    return locs, posed, heads
+
+
+def _detached_warning(target, rig, source_index, k, m) -> RetargetWarning:
+    joint, parent_joint = skeleton.JOINT_NAMES[source_index[k]], skeleton.JOINT_NAMES[source_index[m]]
+    bone = target.data.bones[rig.names[k]]
+    parent = bone.parent.name if bone.parent else "no parent"
+    msg = (
+        f"'{bone.name}' ({joint}) is not under '{rig.names[m]}' ({parent_joint}) but under '{parent}'; "
+        "it is driven in world space (its location keyed to follow the chain)"
+    )
+    ik = _ik_target(target, rig.names[m])
+    if ik:
+        msg += f"; the rig's IK target '{ik}' is not keyed"
+    if bone.use_connect:
+        msg += f", but it is connected to '{parent}' so it cannot move: disconnect it"
+    return RetargetWarning(DETACHED, bone.name, msg + ".")
+
+
+def _ik_target(target, bone_name: str) -> str:
+    """The subtarget bone of an IK constraint on the bone (or '')."""
+    for c in target.pose.bones[bone_name].constraints:
+        if c.type == "IK" and c.target == target and c.subtarget:
+            return c.subtarget
+    return ""
+
+
+def _lowest_world_z(rig, posed, heads, points, bones) -> np.ndarray:
+    """(T,) the lowest world height of the points (P,3 armature space) attached to bones (P,)."""
+    p = rig_maps.attached_points(posed, heads, rig.rest, rig.heads, points, bones)
+    M = rig.matrix_world
+    return (p @ M[2, :3] + M[2, 3]).min(axis=1)
+
+
+def _source_lowest_sole(source, rot55, heads55, rest55, rhead55) -> np.ndarray:
+    """(T,) the world height of the source's lowest sole point (core.soles: heels and toes, the
+    keypoints lowered by their rest height above the sole), as the WATCH floor is defined."""
+    M = np.array(source.matrix_world, dtype=np.float64)
+    sigma = float(np.linalg.norm(M[:3, 0]))
+    R_s = M[:3, :3] / sigma
+    body = float(source.get("watch_body_scale", 1.0))
+    kp = np.asarray(soles.SOLE_KEYPOINTS)
+    par = keypoint_layout.KEYPOINT_PARENT[kp]
+    off = keypoint_layout.KEYPOINT_OFFSET[kp]  # S, at rest
+    rel = sigma * body * off @ (R_s @ blender_pose.REST_TO_B).T  # (4,3) world, at rest
+    D = rot55[:, par] @ np.swapaxes(rest55[par], -1, -2)  # (T,4,3,3) world turn from rest
+    pts = heads55[:, par] + np.einsum("tpab,pb->tpa", D, rel)
+    drop = sigma * body * soles.rest_sole_heights() * R_s[2, 2]
+    return (pts[..., 2] - drop).min(axis=1)
+
+
+def _planted_frames(source, frames: np.ndarray) -> np.ndarray | None:
+    """(T,) bool: a foot of the source in contact (watch_contact_* > 0.5), or None without them."""
+    try:
+        return (read_contacts(source, frames) > 0.5).any(axis=1)
+    except errors.InputFormatError:
+        return None
+
+
+def _target_sole_points(target, rig, joint_rows):
+    """The target's sole points: the heads and tails of its ankle bones and the bones under them
+    (toes, heels) near the foot, and a heel under each ankle on the ground, each attached to its
+    nearest bone in the bake; -> (points (P,3) armature space, bones (P,), ground: world Z of the
+    lowest at rest)."""
+    index = {n: k for k, n in enumerate(rig.names)}
+    M = rig.matrix_world
+    reach = 0.5 * rig_maps.leg_length(rig.heads, joint_rows)
+    pts, bones = [], []
+    for ankle, toe in SOLE_SIDES:
+        if ankle not in joint_rows:
+            continue
+        a = target.data.bones[rig.names[joint_rows[ankle]]]
+        h0 = np.array(a.head_local)
+        tops = [a] + ([target.data.bones[rig.names[joint_rows[toe]]]] if toe in joint_rows else [])
+        feet = {b.name: b for top in tops for b in [top, *top.children_recursive]}
+        for b in feet.values():
+            if np.linalg.norm(np.array(b.head_local) - h0) > reach:
+                continue
+            anc = b
+            while anc.name not in index:
+                anc = anc.parent
+            for q in (b.head_local, b.tail_local):
+                pts.append(np.array(q, dtype=np.float64))
+                bones.append(index[anc.name])
+    if not pts:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), float(M[2, 3])
+    pts = np.array(pts)
+    world = pts @ M[:3, :3].T + M[:3, 3]
+    ground = float(world[:, 2].min())
+    M_inv = np.linalg.inv(M)
+    heels, heel_bones = [], []
+    for ankle, _ in SOLE_SIDES:
+        if ankle in joint_rows:
+            k = joint_rows[ankle]
+            w = rig.heads_world[k].copy()
+            w[2] = ground
+            heels.append(w @ M_inv[:3, :3].T + M_inv[:3, 3])
+            heel_bones.append(k)
+    return np.vstack([pts, heels]), np.array(bones + heel_bones, dtype=np.int64), ground
 
 
 def retarget(
@@ -452,22 +596,36 @@ def retarget(
     scale = rig_maps.leg_length(rig.heads_world, joint_rows) / rig_maps.leg_length(
         rhead55, skeleton.JOINT_INDEX
     )
-    head_world = rig_maps.root_locations(
-        rig_maps.hip_centre(heads55, skeleton.JOINT_INDEX),
-        rig_maps.hip_centre(rhead55, skeleton.JOINT_INDEX),
-        rig_maps.hip_centre(rig.heads_world, joint_rows),
-        scale,
-        W_world[:, pelvis_k],
-        rig.rest_world[pelvis_k],
-        rig.heads_world[pelvis_k],
-        motion_bone_head=rig.heads_world[motion_k] if motion_k != pelvis_k else None,
-    )
+    # the floors: the source's measured over its planted frames, the target's from its feet at rest
+    source_low = _source_lowest_sole(source, rot55, heads55, rest55, rhead55)
+    planted = _planted_frames(source, frames)
+    g_s, floor_note = rig_maps.measure_floor(source_low, planted, snap_to=float(src.matrix_world[2, 3]))
+    sole_pts, sole_bones, g_t = _target_sole_points(target, rig, joint_rows)
+    floors = (g_s, g_t)
+
+    def root_heads(lift=None):
+        return rig_maps.root_locations(
+            rig_maps.hip_centre(heads55, skeleton.JOINT_INDEX),
+            rig_maps.hip_centre(rhead55, skeleton.JOINT_INDEX),
+            rig_maps.hip_centre(rig.heads_world, joint_rows),
+            scale,
+            W_world[:, pelvis_k],
+            rig.rest_world[pelvis_k],
+            rig.heads_world[pelvis_k],
+            motion_bone_head=rig.heads_world[motion_k] if motion_k != pelvis_k else None,
+            floors=floors,
+            lift=lift,
+        )
+
     M_inv = np.linalg.inv(rig.matrix_world)
 
     def to_arm(p):
         return p @ M_inv[:3, :3].T + M_inv[:3, 3]
 
     use_eval = method == "EVALUATED" or (method == "AUTO" and _has_constraints(target, rig.names))
+    detached = rig_maps.detached_bones(source_index, rig.parents)
+    # the bake's world rotations as plain FK channels: positions of the feet, detached bones, soles
+    quats_fk, _ = rig_maps.local_quaternions(W_arm, rig.rest, rig.parents, source_index)
     anim = target.animation_data
     old_action = anim.action if anim else None
     saved_pose = {pb.name: _pose_of(pb) for pb in target.pose.bones}
@@ -487,25 +645,37 @@ def retarget(
             eff, X, resid = _calibrate(target, rig, mapped, motion_k)
             quats = _calibrated_quaternions(target, rig, W_arm, mapped, motion_k, eff, X)
             worst = int(np.argmax(resid))
+            # a constrained rig hangs controls under helper bones that follow the right control
+            detached = [(k, m) for k, m in detached if eff[k] != m]
             calibration = (rig.names[worst], float(np.degrees(resid[worst])))
             pb_m = target.pose.bones[rig.names[motion_k]]
             if pb_m.parent is not None:  # above every mapped bone, so it holds still during the bake
                 motion_parent = np.array(pb_m.parent.matrix, dtype=np.float64)
         else:
-            quats, _ = rig_maps.local_quaternions(W_arm, rig.rest, rig.parents, source_index)
-        loc = _location_channel(to_arm(head_world), rig, motion_k, motion_parent)
+            quats = quats_fk
+
+        def pose(head_world):
+            return _fk_pose(rig, quats_fk, to_arm(head_world), motion_k, motion_parent, detached)
+
+        head_world = root_heads()
+        locs, posed, heads = pose(head_world)
+        # scaled about the floors; then the target's lowest sole is stood where the source's is
+        target_low = _lowest_world_z(rig, posed, heads, sole_pts, sole_bones)
+        head_world = root_heads(rig_maps.sole_lift(source_low, target_low, floors, scale))
+        locs, posed, heads = pose(head_world)
         if foot_lock:
-            points, cols = _contact_points(target, rig, quats, loc, motion_k, joint_rows, use_eval)
+            points, cols = _contact_points(target, rig, quats, locs, heads, joint_rows, use_eval)
             if cols:
                 points_w = points @ rig.matrix_world[:3, :3].T + rig.matrix_world[:3, 3]
                 offset = rig_maps.foot_lock_offsets(points_w, rig_maps.contact_spans(contacts[:, cols]))
-                loc = _location_channel(to_arm(head_world + offset), rig, motion_k, motion_parent)
+                locs, posed, heads = pose(head_world + offset)
         check()
         progress_fn("retarget", 0.85)
         writer = ActionWriter(
             target, action_name or f"{target.name} from {source.name}", legacy=legacy_actions
         )
-        _write_channels(writer, target, rig, mapped, quats, loc, motion_k, frames)
+        loc_bones = {motion_k, *(k for k, _ in detached)}
+        _write_channels(writer, target, rig, mapped, quats, locs, loc_bones, frames)
     except BaseException:
         if writer is not None:
             bpy.data.actions.remove(writer.action)
@@ -520,11 +690,13 @@ def retarget(
         pb = target.pose.bones[n]
         pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     target[MAP_PROPERTY] = json.dumps({"map": map_name, "bones": resolved}, indent=1)
+    warnings = [_detached_warning(target, rig, source_index, k, m) for k, m in detached]
     scene.frame_set(scene.frame_current)
     progress_fn("retarget", 1.0)
     unmapped = [n for n in skeleton.JOINT_NAMES[: skeleton.NUM_BODY_JOINTS] if n not in resolved]
     return RetargetReport(writer.action, map_name, resolved, float(scale), "EVALUATED" if use_eval else "FK",
-                          f0, f1, unmapped, sorted(f'{n}["{p}"]' for n, p in switched), calibration)  # fmt: skip
+                          f0, f1, unmapped, sorted(f'{n}["{p}"]' for n, p in switched), calibration,
+                          warnings, float(g_s), float(g_t), floor_note)  # fmt: skip
 
 
 def _scatter_source(src, src_rot, src_heads):
@@ -560,7 +732,7 @@ def _set_pose(pb, pose: tuple) -> None:
     pb.rotation_mode, pb.rotation_quaternion, pb.rotation_euler, pb.location = pose
 
 
-def _write_channels(writer, target, rig, mapped, quats, loc, motion_k, frames) -> None:
+def _write_channels(writer, target, rig, mapped, quats, locs, loc_bones, frames) -> None:
     for k, n in enumerate(rig.names):
         pb = target.pose.bones[n]
         if mapped[k]:
@@ -574,8 +746,8 @@ def _write_channels(writer, target, rig, mapped, quats, loc, motion_k, frames) -
                 _bone_path(n, "rotation_quaternion"), frames[:1], np.array([[1.0, 0, 0, 0]]), group=n
             )
             writer.write_array(_bone_path(n, "rotation_euler"), frames[:1], np.zeros((1, 3)), group=n)
-        if k == motion_k:
-            writer.write_array(_bone_path(n, "location"), frames, loc, group=n)
+        if k in loc_bones:
+            writer.write_array(_bone_path(n, "location"), frames, locs[:, k], group=n)
         elif not mapped[k] and any(abs(v) > 1e-9 for v in pb.location):
             writer.write_array(_bone_path(n, "location"), frames[:1], np.zeros((1, 3)), group=n)
 
@@ -587,9 +759,10 @@ def _posed(pb) -> bool:
     )
 
 
-def _contact_points(target, rig, quats, loc, root_k, joint_rows, use_eval):
+def _contact_points(target, rig, quats, locs, heads, joint_rows, use_eval):
     """Armature-space positions (T, F, 3) of the bones mapped to the ankles and toes, and which of
-    CONTACT_JOINTS they are (column indices; the rig may lack toes)."""
+    CONTACT_JOINTS they are (column indices; the rig may lack toes). heads (T, K, 3): the FK
+    model's posed heads (used as they are for an FK rig)."""
     cols = [f for f, j in enumerate(CONTACT_JOINTS) if j in joint_rows]
     rows = [joint_rows[CONTACT_JOINTS[f]] for f in cols]
     T, K = quats.shape[:2]
@@ -602,11 +775,8 @@ def _contact_points(target, rig, quats, loc, root_k, joint_rows, use_eval):
         for t in range(T):
             for k in range(K):
                 _set_rotation(pbs[k], quats[t, k])
-            pbs[root_k].location = loc[t].tolist()
+                pbs[k].location = locs[t, k].tolist()
             bpy.context.view_layer.update()
             out[t] = [np.array(pbs[r].head) for r in rows]
         return out, cols
-    locs = np.zeros((T, K, 3))
-    locs[:, root_k] = loc
-    _, heads = rig_maps.blender_fk(quats, locs, rig.rest, rig.heads, rig.parents)
     return heads[:, rows], cols

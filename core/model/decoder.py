@@ -2,7 +2,7 @@
 
 Paper sec. 3.2-3.4: the camera orientation comes from the predicted roll-pitch and the measured
 angular velocity (eq. 1-3), the body's world orientation from eq. 4, both trajectories from the
-predicted local velocities (eq. 7). ``core.training.decoder_torch`` is the torch twin; a test
+predicted local velocities (eq. 7). ``training.decoder_torch`` is the torch twin; a test
 holds the two equal.
 
 All arrays are one sequence at 30 Hz, time-major: ``(T, ...)``.

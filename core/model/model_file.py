@@ -20,7 +20,7 @@ FORMAT_VERSION = 1
 INPUT_NAMES: tuple[str, ...] = CONDITION_NAMES + ("valid",)
 OUTPUT_NAME = "outputs"
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "assets" / "watch_small.onnx"
-_FIX = "Reinstall the add-on, or export a model with `python -m core.training.export CKPT OUT.onnx`."
+_FIX = "Reinstall the add-on, or export a model with `python -m training.export CKPT OUT.onnx`."
 
 
 @dataclass

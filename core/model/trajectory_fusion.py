@@ -59,21 +59,75 @@ def window_share(x: np.ndarray, half: int) -> np.ndarray:
 
 
 def solve_block_tridiagonal(D: np.ndarray, B: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """x (T, n) with H x = g for the symmetric block-tridiagonal H of diagonal blocks D (T, n, n)
-    and blocks B (T-1, n, n) at (t, t+1) (so B^T at (t+1, t)): block elimination forward, then
-    back substitution, O(T) (numpy has no banded solver, and the add-on ships without scipy)."""
-    T = len(D)
-    S = np.empty_like(D)
-    y = np.empty_like(g)
-    S[0], y[0] = D[0], g[0]
-    for k in range(1, T):
-        L = np.linalg.solve(S[k - 1], B[k - 1]).T  # B^T S^-1 (S symmetric)
-        S[k] = D[k] - L @ B[k - 1]
-        y[k] = g[k] - L @ y[k - 1]
+    """x (T, n) with H x = g for the symmetric positive definite block-tridiagonal H of diagonal
+    blocks D (T, n, n) and blocks B (T-1, n, n) at (t, t+1) (so B^T at (t+1, t)).
+
+    Block cyclic reduction: every other unknown is eliminated at once, the half-size system
+    solved the same way, the eliminated ones recovered; O(T) work in O(log T) batched numpy
+    calls. (numpy has no banded solver and the add-on ships without scipy; a frame-by-frame
+    elimination makes 2T calls of a small solve, which multi-threaded BLAS runs 20x slower on a
+    busy machine; the blocks are inverted by :func:`spd_inverse` for the same reason.)"""
+    D = np.asarray(D, dtype=np.float64)
+    g = np.asarray(g, dtype=np.float64)
+    L = np.zeros_like(D)  # block (t, t-1)
+    U = np.zeros_like(D)  # block (t, t+1)
+    if len(D) > 1:
+        L[1:] = np.swapaxes(B, 1, 2)
+        U[:-1] = B
+    return _cyclic_reduction(D, L, U, g)
+
+
+def spd_inverse(A: np.ndarray) -> np.ndarray:
+    """Inverses (N, n, n) of symmetric positive definite matrices A (N, n, n): Gauss-Jordan
+    elimination vectorised over N (no pivoting is needed for SPD). LAPACK's batched inverse calls
+    the library once per matrix, and multi-threaded BLAS makes each such call of a small matrix
+    cost ~0.3 ms on a busy machine."""
+    N, n, _ = A.shape
+    M = np.concatenate([np.asarray(A, dtype=np.float64), np.broadcast_to(np.eye(n), (N, n, n))], axis=2)
+    for k in range(n):
+        M[:, k] /= M[:, k, k][:, None]
+        f = M[:, :, k].copy()
+        f[:, k] = 0.0
+        M -= f[:, :, None] * M[:, None, k, :]
+    return M[:, :, n:]
+
+
+def _cyclic_reduction(D: np.ndarray, L: np.ndarray, U: np.ndarray, g: np.ndarray) -> np.ndarray:
+    T, n = g.shape
+    if T <= 4:  # small enough to solve as one dense system
+        H = np.zeros((T * n, T * n))
+        for t in range(T):
+            H[t * n : (t + 1) * n, t * n : (t + 1) * n] = D[t]
+            if t > 0:
+                H[t * n : (t + 1) * n, (t - 1) * n : t * n] = L[t]
+            if t + 1 < T:
+                H[t * n : (t + 1) * n, (t + 1) * n : (t + 2) * n] = U[t]
+        return np.linalg.solve(H, g.reshape(-1)).reshape(T, n)
+    odd = np.arange(1, T, 2)
+    even = np.arange(0, T, 2)
+    inv = spd_inverse(D[odd])  # (No, n, n)
+    iL, iU = inv @ L[odd], inv @ U[odd]
+    ig = np.einsum("kij,kj->ki", inv, g[odd])
+    D2, g2 = D[even].copy(), g[even].copy()
+    L2, U2 = np.zeros_like(D2), np.zeros_like(D2)
+    left = even >= 1  # the odd unknown before an even one: index (i - 1) // 2 among the odd
+    kl = (even[left] - 1) // 2
+    Le = L[even[left]]
+    D2[left] -= Le @ iU[kl]
+    L2[left] = -Le @ iL[kl]
+    g2[left] -= np.einsum("kij,kj->ki", Le, ig[kl])
+    right = even + 1 < T  # the odd unknown after: index i // 2
+    kr = even[right] // 2
+    Ue = U[even[right]]
+    D2[right] -= Ue @ iL[kr]
+    U2[right] = -Ue @ iU[kr]
+    g2[right] -= np.einsum("kij,kj->ki", Ue, ig[kr])
     x = np.empty_like(g)
-    x[-1] = np.linalg.solve(S[-1], y[-1])
-    for k in range(T - 2, -1, -1):
-        x[k] = np.linalg.solve(S[k], y[k] - B[k] @ x[k + 1])
+    x[even] = _cyclic_reduction(D2, L2, U2, g2)
+    rhs = g[odd] - np.einsum("kij,kj->ki", L[odd], x[odd - 1])
+    has_next = odd + 1 < T
+    rhs[has_next] -= np.einsum("kij,kj->ki", U[odd[has_next]], x[odd[has_next] + 1])
+    x[odd] = np.einsum("kij,kj->ki", inv, rhs)
     return x
 
 

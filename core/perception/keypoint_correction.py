@@ -112,7 +112,7 @@ def detect_raw(video: str) -> np.ndarray:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Fit the BlazePose -> keypoint correction on rendered clips.")
     ap.add_argument(
-        "--fit", required=True, help="a rendered folder (core.training.render.benchmark --split train)"
+        "--fit", required=True, help="a rendered folder (training.render.benchmark --split train)"
     )
     ap.add_argument("--out", default=str(ASSET))
     args = ap.parse_args(argv)

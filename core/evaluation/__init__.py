@@ -1,2 +1,0 @@
-"""Evaluation: GVHMR-style metrics (metrics), consistent synthetic sequences through camera
-protocols (synthetic) and the evaluation command (evaluate)."""

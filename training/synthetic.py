@@ -1,0 +1,262 @@
+"""Consistent ground-truth sequences through simulated camera protocols (numpy, no torch).
+
+A small, self-contained stand-in for the training simulation (training.simulation): it
+films a body motion (a mocap clip or a procedural walk) with one of four camera protocols
+(static, follow, orbit, handheld) and returns a dict with every window_spec key, built with the
+same core functions the decoder inverts (core.heading, core.cliff). Used by the evaluation harness
+on held-out motion, by tests (decoder round trips, network shapes) and by training smoke runs.
+
+Frames: W is Y down, Z forward. Each sequence is re-expressed so that the camera's frame-0 heading
+is identity and its frame-0 centre the origin (paper A.4).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core.cliff import bbox_feature, box_from_keypoints, normalize_keypoints, translation_to_weak_cam
+from core.geometry import matrix_to_6d, rot_x, rot_y, rot_z
+from core.heading import (
+    body_angular_velocity,
+    heading_of,
+    heading_rates,
+    local_velocity,
+    strip_yaw,
+    yaw_angle,
+)
+from core.model.output_layout import CONTACT_JOINTS
+from core.skeleton import forward_kinematics
+from core.window_spec import NET_FPS, OUTPUTS
+
+PROTOCOLS = ("static", "follow", "orbit", "handheld")
+STATIC_SPEED = 0.15  # m/s: contact label threshold (supp. B.4)
+
+# A rough neutral rest skeleton (22 joints, S frame: Y up, Z forward, X to the body's left),
+# pelvis at the origin; used when no subject skeleton is given.
+_REST = np.array(
+    [[0, 0, 0], [0.06, -0.09, 0], [-0.06, -0.09, 0], [0, 0.11, -0.02], [0.10, -0.47, 0], [-0.10, -0.47, 0],
+     [0, 0.25, 0], [0.09, -0.87, -0.04], [-0.09, -0.87, -0.04], [0, 0.30, 0.02], [0.11, -0.93, 0.08],
+     [-0.11, -0.93, 0.08], [0, 0.51, -0.01], [0.08, 0.42, 0], [-0.08, 0.42, 0], [0, 0.60, 0.04],
+     [0.17, 0.45, -0.01], [-0.17, 0.45, -0.01], [0.43, 0.44, -0.03], [-0.43, 0.44, -0.03],
+     [0.68, 0.45, -0.03], [-0.68, 0.45, -0.03]], dtype=np.float64)  # fmt: skip
+PELVIS_HEIGHT = 0.95  # roughly, for aiming cameras
+
+
+def default_rest_joints(scale: float = 1.0) -> np.ndarray:
+    """(22, 3) rest joints in S: core.default_body's skeleton when present, else a rough one."""
+    try:  # the project's default skeleton (a bundled asset)
+        from core.default_body import default_rest_joints as _default
+
+        rest = _default()[:22]
+    except Exception:  # noqa: BLE001 - a missing asset must not stop tests of the decoder
+        rest = _REST - [0.0, _REST[7, 1] - 0.07, 0.0]
+    return rest * scale
+
+
+def procedural_motion(T: int, rng: np.random.Generator, scale: float = 1.0) -> dict[str, np.ndarray]:
+    """A walk with turns and swinging limbs: local_rot (T, 22, 3, 3) (joint 0 = R_hw), pelvis_w (T, 3)."""
+    t = np.arange(T) / NET_FPS
+    speed = rng.uniform(0.0, 1.6)
+    turn = np.cumsum(rng.normal(0.0, 0.02, T)) * rng.uniform(0, 1)
+    yaw = rng.uniform(-np.pi, np.pi) + np.cumsum(turn) / NET_FPS
+    freq = 0.9 + 0.6 * speed + rng.uniform(-0.1, 0.1)
+    phase = 2 * np.pi * freq * t + rng.uniform(0, 2 * np.pi)
+    amp = 0.15 + 0.35 * speed / 1.6
+    tilt = rot_x(0.05 * np.sin(2 * phase)) @ rot_z(0.04 * np.sin(phase))
+    R_hw = rot_y(yaw) @ rot_x(np.pi) @ tilt
+    local = np.broadcast_to(np.eye(3), (T, 22, 3, 3)).copy()
+    local[:, 0] = R_hw
+    swing = amp * np.sin(phase)
+    local[:, 1] = rot_x(-swing)
+    local[:, 2] = rot_x(swing)
+    local[:, 4] = rot_x(np.maximum(0, amp * 1.5 * np.sin(phase + 1.2)))
+    local[:, 5] = rot_x(np.maximum(0, -amp * 1.5 * np.sin(phase + 1.2)))
+    local[:, 16] = rot_z(-1.2 + 0.1 * np.sin(phase)) @ rot_x(swing)
+    local[:, 17] = rot_z(1.2 - 0.1 * np.sin(phase)) @ rot_x(-swing)
+    local[:, 18] = rot_y(0.3 + 0.2 * np.sin(phase))
+    local[:, 19] = rot_y(-0.3 - 0.2 * np.sin(phase))
+    local[:, 15] = rot_y(0.3 * np.sin(0.3 * t + rng.uniform(0, 6)))
+    forward = np.einsum("tij,j->ti", rot_y(yaw), [0.0, 0.0, -1.0])  # R_hw e_z
+    pelvis = np.cumsum(forward * speed / NET_FPS, axis=0)
+    rest = default_rest_joints(scale)
+    pelvis[:, 1] = -rest[0, 1] - 0.02 * np.abs(np.sin(phase)) * speed
+    return {"local_rot": local, "pelvis_w": pelvis, "rest_joints": rest}
+
+
+def _look_at(c: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Camera-to-world rotations (T, 3, 3) looking from c (T, 3) at target (T, 3), image Y ~ down."""
+    z = target - c
+    z /= np.linalg.norm(z, axis=-1, keepdims=True)
+    x = np.cross(np.array([0.0, 1.0, 0.0]), z)
+    x /= np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-9)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=-1)
+
+
+def camera_path(
+    protocol: str, pelvis_w: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-to-world rotations (T, 3, 3) and centres (T, 3) for one protocol."""
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown camera protocol {protocol!r}; use one of {PROTOCOLS}")
+    T = len(pelvis_w)
+    t = np.arange(T) / NET_FPS
+    dist = rng.uniform(3.0, 6.0)
+    height = -rng.uniform(1.0, 1.8)
+    ang0 = rng.uniform(-np.pi, np.pi)
+    centre = pelvis_w.mean(0)
+    if protocol == "follow":
+        k = max(1, int(NET_FPS))  # the operator lags the subject by about a second
+        pad = np.concatenate([np.repeat(pelvis_w[:1], k, 0), pelvis_w], 0)
+        lag = np.cumsum(pad, 0)
+        lag = (lag[k:] - lag[:-k]) / k
+        off = np.array([np.sin(ang0), 0.0, np.cos(ang0)]) * dist
+        c = lag + off
+        target = lag
+    elif protocol == "orbit":
+        w = rng.choice([-1.0, 1.0]) * rng.uniform(0.2, 0.6)  # rad/s
+        a = ang0 + w * t
+        c = centre + dist * np.stack([np.sin(a), np.zeros(T), np.cos(a)], -1)
+        target = np.repeat(centre[None], T, 0)
+    else:
+        c = np.repeat((centre + dist * np.array([np.sin(ang0), 0.0, np.cos(ang0)]))[None], T, 0)
+        target = np.repeat(centre[None], T, 0)
+    c[:, 1] = height
+    target = target.copy()
+    target[:, 1] = -PELVIS_HEIGHT * 0.9
+    R = _look_at(c, target)
+    roll = rng.normal(0.0, 0.05)
+    if protocol == "handheld":
+        shake = np.cumsum(rng.normal(0.0, 1.0, (T, 6)), 0)
+        shake -= np.linspace(0, 1, T)[:, None] * shake[-1:]  # a bounded random walk
+        shake /= max(np.abs(shake).max(), 1e-9)
+        c = c + 0.05 * shake[:, :3]
+        R = R @ rot_x(0.03 * shake[:, 3]) @ rot_y(0.03 * shake[:, 4]) @ rot_z(roll + 0.03 * shake[:, 5])
+    else:
+        R = R @ rot_z(np.full(T, roll))
+    return R, c
+
+
+def _keypoints(g_rot: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """21 COCO+feet keypoints (T, 21, 3) from the body joints (core.keypoint_layout, or fixed offsets)."""
+    try:
+        from core.keypoint_layout import keypoints_3d
+
+        return keypoints_3d(g_rot, joints)
+    except Exception:  # noqa: BLE001 - the default body asset may be absent
+        pass
+
+    def at(j: int, off: tuple[float, float, float]) -> np.ndarray:
+        return joints[:, j] + g_rot[:, j] @ np.asarray(off)
+
+    kp = [at(15, (0, 0.05, 0.10)), at(15, (0.03, 0.08, 0.08)), at(15, (-0.03, 0.08, 0.08)),
+          at(15, (0.07, 0.05, 0)), at(15, (-0.07, 0.05, 0))]  # fmt: skip
+    kp += [joints[:, j] for j in (16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8)]
+    kp += [
+        at(7, (0, -0.05, -0.05)),
+        at(8, (0, -0.05, -0.05)),
+        at(10, (0, -0.02, 0.10)),
+        at(11, (0, -0.02, 0.10)),
+    ]
+    return np.stack(kp, axis=1)
+
+
+def film(
+    motion: dict[str, np.ndarray],
+    protocol: str,
+    rng: np.random.Generator,
+    image_size: tuple[int, int] = (1280, 720),
+    kp_noise_px: float = 0.0,
+) -> dict[str, np.ndarray]:
+    """Film a motion with a camera protocol -> one sequence with every window_spec key.
+
+    motion: local_rot (T, 22, 3, 3) with joint 0 = R_hw, pelvis_w (T, 3), rest_joints (22, 3).
+    Conditions are what a perfect detector and gyro would report (plus ``kp_noise_px`` pixel
+    noise); targets are exactly the raw outputs the decoder inverts.
+    """
+    local = np.asarray(motion["local_rot"], dtype=np.float64)
+    pelvis = np.asarray(motion["pelvis_w"], dtype=np.float64)
+    rest = np.asarray(motion["rest_joints"], dtype=np.float64)[:22]
+    T = len(local)
+    cam_R, cam_t = camera_path(protocol, pelvis, rng)
+    # Re-express W so that the camera starts at the origin with identity heading (A.4).
+    G = heading_of(cam_R[0]).T
+    c0 = cam_t[0].copy()
+    cam_R = G @ cam_R
+    cam_t = (cam_t - c0) @ G.T
+    local = local.copy()
+    local[:, 0] = G @ local[:, 0]
+    pelvis = (pelvis - c0) @ G.T
+    R_hw = local[:, 0]
+    g_rot, joints_w = forward_kinematics(local, rest, pelvis)
+    R_hc = np.swapaxes(cam_R, -1, -2) @ R_hw
+    to_c = lambda x: np.einsum("tji,tnj->tni", cam_R, x - cam_t[:, None])  # noqa: E731
+    joints_c = to_c(joints_w)
+    transl_c = joints_c[:, 0]
+    W, H = image_size
+    focal = float(rng.uniform(0.7, 1.4) * W)
+    kp_c = to_c(_keypoints(g_rot, joints_w))
+    z = np.maximum(kp_c[..., 2:3], 1e-3)
+    px = kp_c[..., :2] / z * focal + np.array([W / 2.0, H / 2.0])
+    seen = (kp_c[..., 2] > 0.3) & (px[..., 0] >= 0) & (px[..., 0] < W) & (px[..., 1] >= 0) & (px[..., 1] < H)
+    noisy = px + rng.normal(0.0, kp_noise_px, px.shape) if kp_noise_px > 0 else px
+    kp_px = np.concatenate([noisy, seen[..., None].astype(np.float64)], -1)
+    box, ok = box_from_keypoints(kp_px)
+    valid = ok & (seen.sum(-1) >= 6)
+    kp2d = normalize_keypoints(kp_px, box) * valid[:, None, None]
+    bbox = bbox_feature(box, focal, np.asarray(image_size)) * valid[:, None]
+    dR_cam = body_angular_velocity(cam_R)
+    cam_step = local_velocity(cam_t, cam_R)
+    n = np.linalg.norm(cam_step, axis=-1, keepdims=True)
+    moving = n[:, 0] > 1e-4
+    cam_vel = np.concatenate(
+        [np.where(moving[:, None], cam_step / np.maximum(n, 1e-9), 0.0), moving[:, None]], -1
+    )
+    lm = (kp_c - transl_c[:, None]).reshape(T, -1)
+    lm3d = np.concatenate([lm * valid[:, None], valid[:, None]], -1)
+
+    R_rp_cam = strip_yaw(cam_R)
+    R_rp_h = strip_yaw(R_hw)
+    yaw_h = yaw_angle(heading_rates(R_rp_h, body_angular_velocity(R_hw)))
+    yaw_c = yaw_angle(heading_rates(R_rp_cam, dR_cam))
+    speed = np.linalg.norm(np.diff(joints_w[:, list(CONTACT_JOINTS)], axis=0), axis=-1) * NET_FPS
+    speed = np.concatenate([speed, speed[-1:]], 0) if T > 1 else np.zeros((1, 6))
+    ref = default_rest_joints()
+    scale = float(
+        motion.get("body_scale", np.linalg.norm(rest[15] - rest[7]) / np.linalg.norm(ref[15] - ref[7]))
+    )
+    weak_cam = translation_to_weak_cam(transl_c, box, focal, np.asarray(image_size))
+    targets = {
+        "body_pose": matrix_to_6d(local[:, 1:22]),
+        "R_hc": matrix_to_6d(R_hc),
+        "weak_cam": np.where(valid[:, None], weak_cam, 0.0),
+        "cam_rp": matrix_to_6d(R_rp_cam),
+        "v_h": local_velocity(pelvis, R_hw),
+        "v_cam": cam_step,
+        "contact": (speed < STATIC_SPEED).astype(np.float64),
+        "aux_h_rp": matrix_to_6d(R_rp_h),
+        "aux_yaw_rate": np.stack(
+            [np.stack([np.cos(yaw_h), np.sin(yaw_h)], -1), np.stack([np.cos(yaw_c), np.sin(yaw_c)], -1)], 1
+        ),  # fmt: skip
+        "body_scale": np.full((T, 1), scale),
+    }
+    out: dict[str, np.ndarray] = {
+        "kp2d": kp2d, "bbox": bbox, "cam_angvel": matrix_to_6d(dR_cam), "cam_vel": cam_vel, "lm3d": lm3d,
+        "R_hw": R_hw, "pelvis_w": pelvis, "cam_R": cam_R, "cam_t": cam_t, "transl_c": transl_c,
+        "joints_c": joints_c, "joints_w": joints_w, "kp2d_px": px, "box": box,
+        "focal_px": np.array([focal]), "image_size": np.asarray(image_size, dtype=np.float64),
+        "rest_joints": rest, "valid": valid,
+    }  # fmt: skip
+    out.update(targets)
+    for k in OUTPUTS:
+        out[f"{k}_mask"] = valid.copy() if k in ("weak_cam", "body_pose", "R_hc") else np.ones(T, bool)
+    return {k: (v.astype(np.float32) if v.dtype == np.float64 else v) for k, v in out.items()}
+
+
+def synthetic_sequence(
+    T: int, rng: np.random.Generator, protocol: str | None = None, kp_noise_px: float = 0.0
+) -> dict[str, np.ndarray]:
+    """A procedural walk of T frames filmed with ``protocol`` (random when None)."""
+    protocol = protocol or str(rng.choice(PROTOCOLS))
+    motion = procedural_motion(T, rng, scale=float(rng.uniform(0.85, 1.15)))
+    return film(motion, protocol, rng, kp_noise_px=kp_noise_px)
