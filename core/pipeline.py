@@ -99,6 +99,7 @@ def observe(
         keypoints_file=keypoints_file,
         progress=progress,
         cancel=cancel,
+        info=info,  # probed once
     )
 
 

@@ -76,23 +76,25 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
         name="Field of View", min=1.0, max=179.0, default=60.0, description="Horizontal, degrees"
     )
     focal_px: FloatProperty(name="Focal (px)", min=1.0, default=1000.0)
-    camera_motion: EnumProperty(name="Camera Motion", items=CAMERA_ITEMS, default="ESTIMATE")
+    camera_motion: EnumProperty(
+        name="Camera Motion", items=CAMERA_ITEMS, default=preferences.DEFAULT_CAMERA_MOTION
+    )
     camera_object: StringProperty(name="Camera", description="The scene camera whose animation to use")
     gyro_csv: StringProperty(name="Gyro CSV", subtype="FILE_PATH")
     foot_lock: BoolProperty(
         name="Foot Locking",
-        default=True,
+        default=preferences.DEFAULT_FOOT_LOCK,
         description="Move the body so that feet the model says are static do not slide",
     )
     pin_feet: BoolProperty(
         name="Pin Feet (Leg IK)",
-        default=False,
+        default=preferences.DEFAULT_PIN_FEET,
         description="Also bend the legs so planted feet stay still: less sliding, a less exact leg pose",
     )
 
     camera_fusion: BoolProperty(
         name="Camera Fusion",
-        default=True,
+        default=preferences.DEFAULT_CAMERA_FUSION,
         description="Solve the body's and the camera's paths with where the video shows the body, so the "
         "body stays on the video (off: the model's trajectory alone, which drifts)",
     )
@@ -191,7 +193,11 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
         try:
             self._opts = self.import_options(context)
             if bpy.app.background or context.window is None:
-                result = api.analyse_video(self.filepath, self._opts, job_runner.ProgressPrinter())
+                printer = job_runner.ProgressPrinter()
+                try:
+                    result = api.analyse_video(self.filepath, self._opts, printer)
+                finally:
+                    printer.end()
                 self._build(context, result)
                 return {"FINISHED"}
         except errors.WatchError as e:

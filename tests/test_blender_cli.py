@@ -223,3 +223,82 @@ def test_foot_options_reach_the_pipeline(watch_command, tmp_path, monkeypatch):
     assert watch_command(["import", video, "--no-foot-lock", "--out", str(tmp_path / "c.blend")]) == 0
     assert watch_command(["import", video, "--no-camera-fusion", "--out", str(tmp_path / "d.blend")]) == 0
     assert seen == [(True, False, True), (True, True, True), (False, False, True), (True, False, False)]
+
+
+def test_progress_is_one_live_line_on_a_terminal_and_a_few_lines_in_a_log():
+    import io
+
+    reports = [("Reading video", k / 100) for k in range(0, 82)] + [("Camera motion", 0.81)]
+    reports += [
+        ("model", 0.9),
+        ("network", 0.95),
+        ("model", 1.0),
+        ("scene", 0.0),
+        ("scene", 0.5),
+        ("scene", 1.0),
+    ]
+
+    log = io.StringIO()  # not a TTY: a line per stage change and at 100 %
+    printer = job_runner.ProgressPrinter(log)
+    assert not printer.live
+    for r in reports:
+        printer(*r)
+    printer.end()
+    assert log.getvalue().splitlines() == [
+        "[watch] Reading video 0%", "[watch] Camera motion 81%", "[watch] model 90%", "[watch] network 95%",
+        "[watch] model 100%", "[watch] scene 0%", "[watch] scene 100%",
+    ]  # fmt: skip
+
+    tty = io.StringIO()
+    printer = job_runner.ProgressPrinter(tty, live=True)
+    for r in reports:
+        printer(*r)
+    assert "\n" not in tty.getvalue() and tty.getvalue().endswith("\r[watch] scene 100%")
+    assert tty.getvalue().count("\r") == 82 + 7  # one rewrite per whole percent or stage
+    assert "\r[watch] model 90%   " in tty.getvalue()  # a shorter line blanks out the longer one before
+    printer.end()
+    assert tty.getvalue().endswith("\n")
+    printer.end()  # nothing to finish twice
+    assert tty.getvalue().count("\n") == 1
+    printer("save", 1.0)
+    printer.end(clear=True)  # the done line then takes the progress line's place
+    assert tty.getvalue().endswith("\r[watch] save 100%\r" + " " * 17 + "\r")
+
+    log = io.StringIO()  # a long stage in a log still shows it is alive, every 30 s
+    printer = job_runner.ProgressPrinter(log)
+    printer("Reading video", 0.01)
+    printer("Reading video", 0.02)
+    printer._printed_at -= 31.0  # half a minute later
+    printer("Reading video", 0.03)
+    printer("Reading video", 0.04)
+    assert log.getvalue().splitlines() == ["[watch] Reading video 1%", "[watch] Reading video 3%"]
+
+
+def test_blender_s_own_render_and_save_lines_stay_out_of_the_output(watch_command, take, tmp_path, capfd):
+    """Blender prints the temporaries' names ('Saved: ...', 'Info: Saved copy as ...') and, at the
+    first render in background mode, EGL_BAD_MATCH lines while it finds a GPU context: dropped."""
+    _, npz, video = take
+    argv = ["import-result", npz, "--out", str(tmp_path / "s.blend"), "--render", str(tmp_path / "p.png")]
+    capfd.readouterr()
+    assert watch_command(argv) == 0
+    out, err = capfd.readouterr()
+    assert "[watch] done: 40 frames" in out and (tmp_path / "p.png").is_file()
+    for chatter in ("Saved: '", "Info: Saved", "Time: ", ".watch-"):
+        assert chatter not in out, out
+    assert "EGL_BAD_MATCH" not in err, err
+
+
+def test_blender_output_keeps_every_other_line(capfd):
+    import os as os_
+
+    from watch_blender import blender_output
+
+    with blender_output.filtered(stdout=blender_output.FILE_SAVED, stderr=(blender_output.EGL_PROBING,)):
+        os_.write(1, b'Info: Saved copy as "x.blend"\nkept on stdout\n')
+        os_.write(
+            2, b"EGL Error (0x3009): EGL_BAD_MATCH: Arguments are inconsistent.\nEGL Error (0x3003): other\n"
+        )
+        print('Info: Saved copy as "y.blend"')  # an operator's report goes through sys.stdout
+        print("kept from Python")
+    out, err = capfd.readouterr()
+    assert out == "kept on stdout\nkept from Python\n" and err == "EGL Error (0x3003): other\n"

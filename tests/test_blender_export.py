@@ -92,6 +92,24 @@ def test_the_default_mesh_is_the_cc0_body_everywhere():
     assert inspect.signature(api.import_result).parameters["mesh"].default == "DEFAULT"
 
 
+def test_the_import_switches_default_to_core_s_options_everywhere():
+    """Foot locking, leg IK, camera fusion and the camera source: one default each
+    (core.import_options.ImportOptions), read by the preferences, the operator and the CLI."""
+    opts = ImportOptions()
+    props = bpy.ops.import_scene.watch_video.get_rna_type().properties
+    pref_props = preferences.get().bl_rna.properties
+    for name in ("foot_lock", "pin_feet", "camera_fusion", "camera_motion"):
+        want = getattr(opts, name)
+        assert props[name].default == want and pref_props[f"default_{name}"].default == want, name
+        assert getattr(preferences, f"default_{name}")() == want, name
+    a = cli.build_parser().parse_args(["import", "clip.mp4", "--out", "clip.blend"])
+    assert (a.foot_lock, a.pin_feet, a.camera_fusion) == (opts.foot_lock, opts.pin_feet, opts.camera_fusion)
+    assert cli.CAMERA_CHOICES[a.camera] == opts.camera_motion
+    a = cli.build_parser().parse_args(["import", "c.mp4", "--out", "c.blend", "--no-foot-lock", "--pin-feet",
+                                       "--no-camera-fusion"])  # fmt: skip
+    assert (a.foot_lock, a.pin_feet, a.camera_fusion) == (False, True, False)
+
+
 def test_preference_defaults_reach_the_operator_and_the_api(tmp_path, monkeypatch):
     prefs = preferences.get()
     prefs.default_camera_motion, prefs.default_mesh, prefs.threads = "STATIC", "NONE", 1

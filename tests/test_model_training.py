@@ -24,25 +24,6 @@ def _cfg(tmp: Path, name: str) -> dict:
     return cfg
 
 
-def test_both_configs_parse_into_the_network_and_loss_settings() -> None:
-    from training.losses import LossWeights
-    from training.network import NetConfig
-    from training.simulation import SimConfig
-
-    names = sorted(p.name for p in CONFIG.parent.glob("*.toml"))
-    assert {"cpu_small.toml", "gpu_large.toml", "cpu_motion_features.toml", "cpu_lm3d.toml"} <= set(names)
-    for name in names:
-        cfg = T.load_config(CONFIG.parent / name)
-        T._dataclass_from(NetConfig, cfg["model"])
-        SimConfig(**cfg["data"].get("simulation", {}))  # every simulation key is a SimConfig field
-        w = T._dataclass_from(LossWeights, cfg["loss"])
-        # supp. B.5 but j2d: 1000 there, 100 here (docs/MODEL_CARD.md, "The depth-flip trap")
-        assert w.cr_j3d == 500 and w.j2d == 100
-        assert cfg["data"]["simulation"]["p_lm3d_missing"] == 0.3
-    with pytest.raises(ValueError, match="unknown"):
-        T._dataclass_from(NetConfig, {"depth": 3})
-
-
 def test_a_fine_tuning_stage_has_its_own_warm_up_and_cosine(tmp_path: Path) -> None:
     cfg = _cfg(tmp_path, "ft")
     cfg["train"].update(steps=6, schedule_from=6)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from core import default_body
 from core.cliff import bbox_feature, box_from_keypoints, normalize_keypoints, translation_to_weak_cam
 from core.geometry import matrix_to_6d, rot_x, rot_y, rot_z
 from core.heading import (
@@ -24,6 +25,7 @@ from core.heading import (
     strip_yaw,
     yaw_angle,
 )
+from core.keypoint_layout import keypoints_3d
 from core.model.output_layout import CONTACT_JOINTS
 from core.skeleton import forward_kinematics
 from core.window_spec import NET_FPS, OUTPUTS
@@ -31,26 +33,12 @@ from core.window_spec import NET_FPS, OUTPUTS
 PROTOCOLS = ("static", "follow", "orbit", "handheld")
 STATIC_SPEED = 0.15  # m/s: contact label threshold (supp. B.4)
 
-# A rough neutral rest skeleton (22 joints, S frame: Y up, Z forward, X to the body's left),
-# pelvis at the origin; used when no subject skeleton is given.
-_REST = np.array(
-    [[0, 0, 0], [0.06, -0.09, 0], [-0.06, -0.09, 0], [0, 0.11, -0.02], [0.10, -0.47, 0], [-0.10, -0.47, 0],
-     [0, 0.25, 0], [0.09, -0.87, -0.04], [-0.09, -0.87, -0.04], [0, 0.30, 0.02], [0.11, -0.93, 0.08],
-     [-0.11, -0.93, 0.08], [0, 0.51, -0.01], [0.08, 0.42, 0], [-0.08, 0.42, 0], [0, 0.60, 0.04],
-     [0.17, 0.45, -0.01], [-0.17, 0.45, -0.01], [0.43, 0.44, -0.03], [-0.43, 0.44, -0.03],
-     [0.68, 0.45, -0.03], [-0.68, 0.45, -0.03]], dtype=np.float64)  # fmt: skip
 PELVIS_HEIGHT = 0.95  # roughly, for aiming cameras
 
 
 def default_rest_joints(scale: float = 1.0) -> np.ndarray:
-    """(22, 3) rest joints in S: core.default_body's skeleton when present, else a rough one."""
-    try:  # the project's default skeleton (a bundled asset)
-        from core.default_body import default_rest_joints as _default
-
-        rest = _default()[:22]
-    except Exception:  # noqa: BLE001 - a missing asset must not stop tests of the decoder
-        rest = _REST - [0.0, _REST[7, 1] - 0.07, 0.0]
-    return rest * scale
+    """(22, 3) rest joints in S: core.default_body's skeleton (the bundled asset), times ``scale``."""
+    return default_body.default_rest_joints()[:22] * scale
 
 
 def procedural_motion(T: int, rng: np.random.Generator, scale: float = 1.0) -> dict[str, np.ndarray]:
@@ -138,27 +126,8 @@ def camera_path(
 
 
 def _keypoints(g_rot: np.ndarray, joints: np.ndarray) -> np.ndarray:
-    """21 COCO+feet keypoints (T, 21, 3) from the body joints (core.keypoint_layout, or fixed offsets)."""
-    try:
-        from core.keypoint_layout import keypoints_3d
-
-        return keypoints_3d(g_rot, joints)
-    except Exception:  # noqa: BLE001 - the default body asset may be absent
-        pass
-
-    def at(j: int, off: tuple[float, float, float]) -> np.ndarray:
-        return joints[:, j] + g_rot[:, j] @ np.asarray(off)
-
-    kp = [at(15, (0, 0.05, 0.10)), at(15, (0.03, 0.08, 0.08)), at(15, (-0.03, 0.08, 0.08)),
-          at(15, (0.07, 0.05, 0)), at(15, (-0.07, 0.05, 0))]  # fmt: skip
-    kp += [joints[:, j] for j in (16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8)]
-    kp += [
-        at(7, (0, -0.05, -0.05)),
-        at(8, (0, -0.05, -0.05)),
-        at(10, (0, -0.02, 0.10)),
-        at(11, (0, -0.02, 0.10)),
-    ]
-    return np.stack(kp, axis=1)
+    """21 COCO+feet keypoints (T, 21, 3) from the body joints (core.keypoint_layout)."""
+    return keypoints_3d(g_rot, joints)
 
 
 def film(

@@ -35,8 +35,38 @@ Sampler = Callable[[np.random.Generator], Window]
 
 
 def load_config(path: str | Path) -> dict:
+    """A TOML config. ``base = "other.toml"`` (top level, relative to this file's folder) starts it
+    from another config: this file's keys override the base's, tables merged key by key, arrays and
+    plain values replaced whole; a base may have its own base. A missing base or a cycle is an error.
+    The returned dict is the merged one, without ``base``."""
+    return _load_config(Path(path), ())
+
+
+def _load_config(path: Path, chain: tuple[Path, ...]) -> dict:
+    path = path.resolve()
+    if path in chain:
+        raise ValueError("config base cycle: " + " -> ".join(p.name for p in (*chain, path)))
     with open(path, "rb") as f:
-        return tomllib.load(f)
+        cfg = tomllib.load(f)
+    base = cfg.pop("base", None)
+    if base is None:
+        return cfg
+    if not isinstance(base, str):
+        raise ValueError(f"{path}: base must be a config file name (a string), got {base!r}")
+    base_path = path.parent / base
+    if not base_path.is_file():
+        raise FileNotFoundError(f"{path}: its base {base!r} is not a file ({base_path})")
+    return _merged(_load_config(base_path, (*chain, path)), cfg)
+
+
+def _merged(base: dict, overlay: dict) -> dict:
+    out = dict(base)
+    for key, value in overlay.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def _dataclass_from(cls: type, table: dict) -> object:

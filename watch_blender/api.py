@@ -15,7 +15,7 @@ import time
 
 import bpy
 
-from . import export, import_summary, job_runner, outputs, preferences, scene_build
+from . import blender_output, export, import_summary, job_runner, outputs, preferences, scene_build
 from ._core import core_module, errors, frames, progress
 from ._core import import_options as options_mod
 from ._core import result as result_io
@@ -354,7 +354,8 @@ def save_blend(path: str) -> str:
     versions = prefs.save_version
     try:
         prefs.save_version = 0  # no 'x.blend1' backup beside an overwritten file
-        bpy.ops.wm.save_as_mainfile(filepath=path, copy=True, check_existing=False)
+        with blender_output.filtered(stdout=blender_output.FILE_SAVED):  # the temporary's name
+            bpy.ops.wm.save_as_mainfile(filepath=path, copy=True, check_existing=False)
     finally:
         prefs.save_version = versions
     return path
@@ -382,7 +383,10 @@ def render_preview(path: str, frame: int | None = None, max_width: int = PREVIEW
         path = os.path.abspath(path)
         os.makedirs(os.path.dirname(path), exist_ok=True)
         r.filepath = path
-        bpy.ops.render.render(write_still=True)
+        with blender_output.filtered(
+            stdout=blender_output.RENDER_SAVED, stderr=(blender_output.EGL_PROBING,)
+        ):
+            bpy.ops.render.render(write_still=True)
     finally:
         (r.engine, r.resolution_percentage, r.filepath, r.image_settings.file_format, shading.color_type,
          shading.light, view.view_transform, frame_current) = saved  # fmt: skip

@@ -7,8 +7,9 @@
     watch import videos/ --out out/ [--output npz]    # batch: one .blend (or .npz) per video
     watch import-result r.npz --out scene.blend [--video clip.mp4] [--render preview.png] [--export-bvh m.bvh]
 
-Progress goes to stdout as ``[watch] stage 42%`` lines, warnings about the import's quality as
-``[watch] warning: ...``; errors to stderr as ``[watch] error: ...`` with exit status 1 (2 for a
+Progress goes to stdout as ``[watch] stage 42%``: on a terminal one line updated in place, in a
+log or a pipe a line per stage (job_runner.ProgressPrinter); warnings about the import's quality as
+``[watch] warning: ...``, the outcome as ``[watch] done: ...``; errors to stderr as ``[watch] error: ...`` with exit status 1 (2 for a
 bad command line). Ctrl-C (SIGINT) or SIGTERM at any stage cancels the job the way Esc does in
 the UI: it stops at the next progress report (well within a second), writes nothing, leaves every
 existing output as it was and exits with status 130.
@@ -79,6 +80,10 @@ def _scene_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _on(flag: bool) -> str:
+    return "on" if flag else "off"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="watch", description="WATCH: video of a person -> SMPL-X armature + camera in Blender")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -89,19 +94,20 @@ def build_parser() -> argparse.ArgumentParser:
     foc = imp.add_mutually_exclusive_group()
     foc.add_argument("--fov", type=float, metavar="DEG", help="horizontal field of view in degrees")
     foc.add_argument("--focal", type=float, metavar="PX", help="focal length in pixels")
-    imp.add_argument(
-        "--camera", choices=sorted(CAMERA_CHOICES), default="estimate", help="camera motion source"
-    )
+    defaults = import_options.ImportOptions  # core's defaults, as the operator and preferences read them
+    camera = {v: k for k, v in CAMERA_CHOICES.items()}[defaults.camera_motion]
+    imp.add_argument("--camera", choices=sorted(CAMERA_CHOICES), default=camera,
+                     help=f"camera motion source (default: {camera})")  # fmt: skip
     imp.add_argument("--gyro", metavar="CSV", help="gyro CSV for --camera gyro")
-    imp.add_argument("--no-foot-lock", action="store_true", help="do not lock static feet")
-    imp.add_argument(
-        "--pin-feet", action="store_true", help="also bend the legs so planted feet stay still (leg IK)"
-    )
-    imp.add_argument(
-        "--no-camera-fusion",
-        action="store_true",
-        help="keep the model's trajectory alone (do not solve it with where the video shows the body)",
-    )
+    on_off = argparse.BooleanOptionalAction
+    imp.add_argument("--foot-lock", action=on_off, default=defaults.foot_lock,
+                     help=f"lock feet the model calls static (default: {_on(defaults.foot_lock)})")  # fmt: skip
+    imp.add_argument("--pin-feet", action=on_off, default=defaults.pin_feet,
+                     help="also bend the legs so planted feet stay still (leg IK; default: "
+                     f"{_on(defaults.pin_feet)})")  # fmt: skip
+    imp.add_argument("--camera-fusion", action=on_off, default=defaults.camera_fusion,
+                     help="solve the trajectory with where the video shows the body (off: the model's "
+                     f"trajectory alone; default: {_on(defaults.camera_fusion)})")  # fmt: skip
     imp.add_argument("--result", metavar="NPZ", help="use this Result instead of analysing the video")
     imp.add_argument("--save-result", metavar="NPZ", help="also write the Result here")
     imp.add_argument("--output", choices=("blend", "npz"), default="blend", help="batch output kind")
@@ -132,9 +138,9 @@ def _options(a) -> dict:
     opts = {
         "camera_motion": CAMERA_CHOICES[a.camera],
         "gyro_csv": a.gyro,
-        "foot_lock": not a.no_foot_lock,
+        "foot_lock": a.foot_lock,
         "pin_feet": a.pin_feet,
-        "camera_fusion": not a.no_camera_fusion,
+        "camera_fusion": a.camera_fusion,
         "mesh": MESH_CHOICES[a.mesh],
         "smplx_model_path": a.smplx_model,
         "collection_name": a.collection,
@@ -151,13 +157,14 @@ def _options(a) -> dict:
 
 
 @contextlib.contextmanager
-def interrupts_cancel(token: progress.CancelToken, restore: bool = True):
+def interrupts_cancel(token: progress.CancelToken, restore: bool = True, before_message=None):
     """While the job runs, SIGINT (Ctrl-C) and SIGTERM set ``token`` instead of being ignored (Blender)
     or raising KeyboardInterrupt at an arbitrary point. Afterwards the previous Python handlers come
     back (``restore``); a handler installed outside Python (Blender's own, which signal.getsignal
     reports as None) cannot be put back, so this one stays: a late Ctrl-C then does nothing, as
     before. ``restore=False`` (python -m, which exits next) keeps it too, so that a second or third
-    Ctrl-C while the process ends cannot kill it half-way."""
+    Ctrl-C while the process ends cannot kill it half-way. ``before_message`` (e.g. the progress
+    printer's ``end``) is called before the 'interrupted' line is printed."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -167,6 +174,8 @@ def interrupts_cancel(token: progress.CancelToken, restore: bool = True):
         token.cancel()
         if not said:
             said.append(signum)
+            if before_message is not None:
+                before_message()
             print("[watch] interrupted: stopping, nothing will be written ...", file=sys.stderr, flush=True)
 
     previous = {}
@@ -233,17 +242,22 @@ def run(argv: list[str], restore_signals: bool = True) -> int:
     progress_fn = ProgressPrinter()
     cancel = progress.CancelToken()
     try:
-        with interrupts_cancel(cancel, restore=restore_signals):
+        with interrupts_cancel(cancel, restore=restore_signals, before_message=progress_fn.end):
             return _run(a, progress_fn, cancel)
     except errors.Cancelled:
+        progress_fn.end()
         print("[watch] cancelled: nothing was written", file=sys.stderr, flush=True)
         return EXIT_CANCELLED
     except KeyboardInterrupt:  # a SIGINT before the handler was in place, or outside Blender
+        progress_fn.end()
         print("[watch] cancelled: nothing was written", file=sys.stderr, flush=True)
         return EXIT_CANCELLED
     except errors.WatchError as e:
+        progress_fn.end()
         print(f"[watch] error: {e}", file=sys.stderr, flush=True)
         return 1
+    finally:
+        progress_fn.end()  # a live progress line never stays unfinished
 
 
 def _run(a, progress_fn, cancel) -> int:
@@ -256,6 +270,7 @@ def _run(a, progress_fn, cancel) -> int:
             progress_fn=progress_fn, cancel=cancel, export_bvh=a.export_bvh, export_fbx=a.export_fbx,
             empty_scene=empty, bvh_up="Y" if a.bvh_y_up else "Z",
         )  # fmt: skip
+        progress_fn.end(clear=True)
         _warn(info)
         _say(info)
     elif (a.export_bvh or a.export_fbx) and (os.path.isdir(a.input) or a.out.lower().endswith(".npz")):
@@ -265,6 +280,7 @@ def _run(a, progress_fn, cancel) -> int:
     elif os.path.isdir(a.input):
         report = api.import_folder(a.input, a.out, output=a.output, render=a.render is not None,
                                    progress_fn=progress_fn, cancel=cancel, **_options(a))  # fmt: skip
+        progress_fn.end(clear=True)
         failed = [e for e in report if "error" in e]
         for e in report:
             status = f"error: {e['error']}" if "error" in e else (e.get("blend") or e.get("result_path"))
@@ -283,6 +299,7 @@ def _run(a, progress_fn, cancel) -> int:
                 res = api.analyse_video(a.input, opts, api._cancellable(progress_fn, cancel), cancel)
             result_io.save_result(plan.temp(out), res)
             plan.commit(cancel)
+        progress_fn.end(clear=True)
         _warn(res)
         _say({"frames": res.num_frames, "fps": res.fps, "result_path": out})
     else:
@@ -292,6 +309,7 @@ def _run(a, progress_fn, cancel) -> int:
             cancel=cancel, empty_scene=empty, bvh_up="Y" if a.bvh_y_up else "Z",
             **_options(a),
         )  # fmt: skip
+        progress_fn.end(clear=True)
         _warn(info)
         _say(info)
     return 0

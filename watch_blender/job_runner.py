@@ -109,21 +109,59 @@ def run_sync(work: Work, progress_fn: progress.ProgressFn = progress.no_progress
 
 
 class ProgressPrinter:
-    """``[watch] stage 42%`` lines on stdout, one per stage change or per whole percent."""
+    """Progress as ``[watch] stage 42%`` on a stream (stdout by default).
 
-    def __init__(self, stream=None, prefix: str = "[watch]") -> None:
+    On a terminal (``live``, default: the stream is a TTY) one line is rewritten in place with a
+    carriage return; :meth:`end` finishes it before anything else is printed. Otherwise (a log
+    file, a pipe) a line is printed when the stage changes, when a stage reaches 100 %, and at most
+    every ``interval`` seconds in between, so that a log shows a few lines and a long stage still
+    shows it is alive.
+    """
+
+    def __init__(
+        self, stream=None, prefix: str = "[watch]", live: bool | None = None, interval: float = 30.0
+    ):
         import sys
 
         self.stream = stream or sys.stdout
         self.prefix = prefix
+        if live is None:
+            try:
+                live = bool(self.stream.isatty())
+            except (AttributeError, ValueError, OSError):  # no isatty, or a closed stream
+                live = False
+        self.live = live
+        self.interval = float(interval)
         self._last: tuple[str, int] | None = None
+        self._printed_at = 0.0
+        self._width = 0  # characters of the live line now on screen (0: none)
 
     def __call__(self, stage: str, fraction: float) -> None:
         pct = int(round(100 * min(max(fraction, 0.0), 1.0)))
         if self._last == (stage, pct):
             return
+        new_stage = self._last is None or self._last[0] != stage
         self._last = (stage, pct)
-        print(f"{self.prefix} {stage} {pct}%", file=self.stream, flush=True)
+        text = f"{self.prefix} {stage} {pct}%"
+        if self.live:
+            pad = " " * max(0, self._width - len(text))  # blank out the rest of a longer line
+            self.stream.write(f"\r{text}{pad}")
+            self.stream.flush()
+            self._width = len(text)
+            return
+        now = time.monotonic()
+        if new_stage or pct == 100 or now - self._printed_at >= self.interval:
+            self._printed_at = now
+            print(text, file=self.stream, flush=True)
+
+    def end(self, clear: bool = False) -> None:
+        """Finish the live line before other output: keep it on its own line, or (``clear``) erase
+        it. The next report starts a new line. Nothing to do when not live."""
+        if not self._width:
+            return
+        self.stream.write("\r" + " " * self._width + "\r" if clear else "\n")
+        self.stream.flush()
+        self._width = 0
 
 
 # Jobs started from the UI, so the cancel operator (and Esc) can reach them.

@@ -26,8 +26,13 @@ MESH_ITEMS = [
     ("DEFAULT", "Default Body", "The bundled CC0 body mesh, skinned to the armature"),
     ("SMPLX", "SMPL-X", "An SMPL-X body from the model file set in the preferences"),
 ]
-# the one default (core.import_options.ImportOptions.mesh): preferences, operators, CLI and API read it
-DEFAULT_MESH = core_module("import_options").ImportOptions.mesh
+# the one set of defaults (core.import_options.ImportOptions): preferences, operators, CLI and API read it
+_DEFAULTS = core_module("import_options").ImportOptions
+DEFAULT_MESH = _DEFAULTS.mesh
+DEFAULT_CAMERA_MOTION = _DEFAULTS.camera_motion
+DEFAULT_FOOT_LOCK = _DEFAULTS.foot_lock
+DEFAULT_PIN_FEET = _DEFAULTS.pin_feet
+DEFAULT_CAMERA_FUSION = _DEFAULTS.camera_fusion
 # GYRO is left out: it needs a CSV recorded with each video, so it is never a sensible default
 DEFAULT_CAMERA_ITEMS = [
     ("ESTIMATE", "Estimate", "Measure the camera's motion from the video"),
@@ -85,22 +90,22 @@ class WATCH_AddonPreferences(bpy.types.AddonPreferences):
     )
     default_mesh: bpy.props.EnumProperty(name="Default Mesh", items=MESH_ITEMS, default=DEFAULT_MESH)
     default_camera_motion: bpy.props.EnumProperty(
-        name="Default Camera Source", items=DEFAULT_CAMERA_ITEMS, default="ESTIMATE"
+        name="Default Camera Source", items=DEFAULT_CAMERA_ITEMS, default=DEFAULT_CAMERA_MOTION
     )
     default_foot_lock: bpy.props.BoolProperty(
         name="Foot Locking",
         description="Move the body so that feet the model says are static do not slide",
-        default=True,
+        default=DEFAULT_FOOT_LOCK,
     )
     default_pin_feet: bpy.props.BoolProperty(
         name="Pin Feet (Leg IK)",
         description="Also bend the legs so planted feet stay still: less sliding, a less exact leg pose",
-        default=False,
+        default=DEFAULT_PIN_FEET,
     )
     default_camera_fusion: bpy.props.BoolProperty(
         name="Camera Fusion",
         description="Solve the body's and the camera's paths with where the video shows the body",
-        default=True,
+        default=DEFAULT_CAMERA_FUSION,
     )
     threads: bpy.props.IntProperty(
         name="CPU Threads",
@@ -144,17 +149,17 @@ def default_mesh() -> str:
 
 def default_camera_motion() -> str:
     prefs = get()
-    return prefs.default_camera_motion if prefs else "ESTIMATE"
+    return prefs.default_camera_motion if prefs else DEFAULT_CAMERA_MOTION
 
 
 def default_foot_lock() -> bool:
     prefs = get()
-    return bool(prefs.default_foot_lock) if prefs else True
+    return bool(prefs.default_foot_lock) if prefs else DEFAULT_FOOT_LOCK
 
 
 def default_pin_feet() -> bool:
     prefs = get()
-    return bool(prefs.default_pin_feet) if prefs else False
+    return bool(prefs.default_pin_feet) if prefs else DEFAULT_PIN_FEET
 
 
 def threads() -> int:
@@ -167,4 +172,4 @@ CLASSES = (WATCH_AddonPreferences,)
 
 def default_camera_fusion() -> bool:
     prefs = get()
-    return bool(prefs.default_camera_fusion) if prefs else True
+    return bool(prefs.default_camera_fusion) if prefs else DEFAULT_CAMERA_FUSION

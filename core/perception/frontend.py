@@ -35,7 +35,7 @@ from .intrinsics import resolve_focal_px
 from .keypoint_correction import correct_keypoints
 from .keypoint_files import keypoints_for_frames, load_keypoints
 from .person_track import select_person
-from .video import iter_frames, probe_video, resolve_frame_range
+from .video import VideoInfo, iter_frames, probe_video, resolve_frame_range
 
 _QUEUE_FRAMES = 8
 _READ_SHARE = 0.9  # of the progress bar: reading + detection + tracking; the rest is solving
@@ -194,18 +194,20 @@ def run_frontend(
     progress: ProgressFn = no_progress,
     cancel: CancelToken | None = None,
     track_width: int = TRACK_WIDTH,
+    info: VideoInfo | None = None,
 ) -> Observations:
     """Read the video once and measure the person and the camera.
 
     camera_source: 'estimate' (from the video), 'static' (tripod), or a CameraMotion from
     core.perception.camera_sources (gyro CSV, an existing camera) covering exactly the range.
     keypoints_file: a COCO-17 .npz/.json (core.perception.keypoint_files) instead of BlazePose.
+    info: the video's probe_video, when the caller has it already (the file is then probed once).
     Raises VideoError for a bad video, InputFormatError for bad inputs, NoPersonError if no
     person is seen in any frame, Cancelled when ``cancel`` is set.
     """
     cancel = cancel or CancelToken()
     t_start = time.perf_counter()
-    info = probe_video(video_path)
+    info = info or probe_video(video_path)
     start, stop = resolve_frame_range(info.frame_count, frame_range)
     W, H = info.width, info.height
     f, guessed = resolve_focal_px(focal_px, W, H)

@@ -9,30 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from core import default_body
 from core.geometry import axis_angle_to_matrix, rot_x, rot_y, rot_z
 
 from .cameras import band_noise
 from .motion import Motion
 
-# Roughly SMPL-X neutral rest joints (T-pose) in S, metres, pelvis at the origin. A stand-in
-# until core.default_body exists.
-_PLACEHOLDER_REST = np.array([
-    [0.000, 0.000, 0.000], [0.058, -0.082, -0.018], [-0.060, -0.090, -0.014], [0.004, 0.124, -0.038],
-    [0.102, -0.467, -0.008], [-0.106, -0.473, -0.014], [0.008, 0.261, -0.012], [0.088, -0.868, -0.052],
-    [-0.088, -0.871, -0.046], [0.006, 0.314, 0.014], [0.118, -0.925, 0.070], [-0.114, -0.925, 0.075],
-    [-0.002, 0.527, -0.020], [0.077, 0.432, -0.007], [-0.081, 0.430, -0.012], [0.005, 0.615, 0.030],
-    [0.170, 0.464, -0.022], [-0.175, 0.464, -0.029], [0.430, 0.445, -0.040], [-0.432, 0.444, -0.045],
-    [0.680, 0.455, -0.040], [-0.685, 0.455, -0.045],
-])  # fmt: skip
-
 
 def rest_skeleton() -> np.ndarray:
-    """Default rest joints (22, 3) in S: core.default_body's when present, else the placeholder."""
-    try:
-        from core.default_body import default_rest_joints
-    except ImportError:
-        return _PLACEHOLDER_REST.copy()
-    return np.asarray(default_rest_joints(), dtype=np.float64)[:22].copy()
+    """Default rest joints (22, 3) in S: core.default_body's (the bundled asset)."""
+    return default_body.default_rest_joints()[:22].copy()
 
 
 def upright_facing(heading: np.ndarray | float) -> np.ndarray:
