@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import core.model.floor as floor  # noqa: E402
 import core.model.ground_solve as solve  # noqa: E402
+import core.model.trajectory_fusion as fusion  # noqa: E402
 from core.default_body import default_rest_joints  # noqa: E402
 from core.model.onnx_runner import WatchRunner  # noqa: E402
 from core.result import load_result  # noqa: E402
@@ -39,9 +40,9 @@ VARIANTS: list[tuple[str, dict | None]] = [
     ("SLIDE_SCALE 0.04", {(solve, "SLIDE_SCALE"): 0.04}),
     ("STANCE_ITERATIONS 1", {(solve, "STANCE_ITERATIONS"): 1}),
     ("PELVIS_STEP 0.05", {(solve, "PELVIS_STEP"): 0.05}),
-    ("DEPTH 0.15", {(solve, "DEPTH"): 0.15}),
-    ("DEPTH 0.6", {(solve, "DEPTH"): 0.6}),
-    ("LATERAL 0.02", {(solve, "LATERAL"): 0.02}),
+    ("DEPTH 0.15", {(fusion, "DEPTH"): 0.15}),
+    ("DEPTH 0.6", {(fusion, "DEPTH"): 0.6}),
+    ("LATERAL 0.02", {(fusion, "LATERAL"): 0.02}),
     ("ACCEL 0.01", {(solve, "ACCEL"): 0.01}),
     ("ACCEL_FLIGHT 0.02", {(solve, "ACCEL_FLIGHT"): 0.02}),
     ("ACCEL_FLIGHT 0.03", {(solve, "ACCEL_FLIGHT"): 0.03}),
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| variant | " + " | ".join(cols) + " |")
     print("|---|" + "---|" * len(cols))
     chosen = VARIANTS if not args.variants else [VARIANTS[i] for i in args.variants]
-    modules = (solve, floor)
+    modules = (solve, floor, fusion)
     defaults = {
         (m, k): getattr(m, k) for m in modules for k in dir(m) if k.isupper() and not k.startswith("_")
     }

@@ -38,11 +38,10 @@ from .smoothing import gaussian_smooth
 from .trajectory_fusion import (
     CAMERA_STEP,
     CAMERA_STEP_SHARE,
-    DEPTH,
-    LATERAL,
     STILL_SHARE,
     STILL_SPEED,
     STILL_WINDOW,
+    picture_weights,
     solve_block_tridiagonal,
     window_share,
 )
@@ -67,7 +66,6 @@ GRAVITY = 9.81 / 30.0**2  # m per 30 Hz frame^2
 MAX_FLIGHT_FRAMES = 24  # 0.8 s: no flight of a person lasts longer (a 0.8 m high jump)
 _ANCHOR = 1e-4  # m
 _TIE = 1e-3  # m: the step state against the pelvis positions
-_MIN_DEPTH = 0.5  # m
 
 
 def sole_offsets(local_rot: np.ndarray, rest_joints: np.ndarray, scale: float) -> np.ndarray:
@@ -255,10 +253,7 @@ def solve_ground(
     if not picture:  # the camera's own rows alone: its first centre fixes it
         ne.frames(np.zeros(1, int), _select(_C, 1), c[:1], np.full((1, 3), _ANCHOR**-2))
     else:
-        t = np.flatnonzero(seen)
-        tc = np.asarray(transl_c, dtype=np.float64)[t]
-        z = np.maximum(tc[:, 2], _MIN_DEPTH)
-        w = 1.0 / (z[:, None] * np.array([LATERAL, LATERAL, DEPTH]))
+        t, tc, w = picture_weights(transl_c, seen)
         Rt = np.swapaxes(np.asarray(R_cam, dtype=np.float64)[t], 1, 2)
         J = np.zeros((len(t), 3, _N))
         J[:, :, _P], J[:, :, _C] = Rt, -Rt

@@ -131,6 +131,16 @@ def _cyclic_reduction(D: np.ndarray, L: np.ndarray, U: np.ndarray, g: np.ndarray
     return x
 
 
+def picture_weights(transl_c: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rows that hold the body where the picture puts it: (frames t (N,) with the person,
+    the camera-space pelvis there (N, 3), the inverse standard deviations (N, 3) of its rows,
+    ``LATERAL`` x depth across the ray and ``DEPTH`` x depth along it)."""
+    t = np.flatnonzero(np.asarray(seen, bool))
+    tc = np.asarray(transl_c, dtype=np.float64)[t]
+    z = np.maximum(tc[:, 2], _MIN_DEPTH)
+    return t, tc, 1.0 / (z[:, None] * np.array([LATERAL, LATERAL, DEPTH]))
+
+
 def fuse_trajectories(
     pelvis_w: np.ndarray,
     cam_t: np.ndarray,
@@ -183,10 +193,7 @@ def fuse_trajectories(
     D[0, 3:, 3:] += eye / _ANCHOR**2
     g[0, 3:] += c[0] / _ANCHOR**2
     # camera-space rows M_t (p_t - c_t) = W_t transl_c_t, M_t = W_t R_cam_t^T, W_t per axis
-    t = np.flatnonzero(seen)
-    tc = np.asarray(transl_c, dtype=np.float64)[t]
-    z = np.maximum(tc[:, 2], _MIN_DEPTH)
-    w = 1.0 / (z[:, None] * np.array([LATERAL, LATERAL, DEPTH]))  # (N, 3)
+    t, tc, w = picture_weights(transl_c, seen)
     M = w[:, :, None] * np.swapaxes(np.asarray(R_cam, dtype=np.float64)[t], 1, 2)
     MtM = np.swapaxes(M, 1, 2) @ M
     Mty = np.einsum("nai,na->ni", M, w * tc)
