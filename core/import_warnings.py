@@ -1,12 +1,12 @@
 """Warnings about an import's quality: things the user should know although the import worked.
 
-Two sources. The pipeline attaches what only the video showed (:func:`attach`): fewer frames
+Two sources. The pipeline records what only the video showed: fewer frames
 decoded than the container states (a cut or damaged file), several people in view (and which one
 was taken), keypoints that fell outside the picture and were dropped. :func:`warnings_of` adds what
 the Result itself shows: the person found on fewer than half of the frames, keypoints outside the
-image. The attached ones live on the Result object for the session (a Result read back from its
-.npz has only the second kind); the CLI prints them, the operator reports them and the import's
-summary (watch_blender.import_summary) keeps them.
+image. The pipeline's are stored in the Result's ``warnings`` key (one a line), so a Result read
+back from its .npz has them too; :func:`attach` adds more for the session only. The CLI prints
+them, the operator reports them and the import's summary (watch_blender.import_summary) keeps them.
 """
 
 from __future__ import annotations
@@ -45,10 +45,19 @@ def result_warnings(result) -> list[str]:
     return out
 
 
+def stored_warnings(result) -> list[str]:
+    """The warnings kept in the Result's ``warnings`` key (one a line; none for a version 1 or 2 file)."""
+    return [w for w in str(getattr(result, "warnings", "") or "").splitlines() if w.strip()]
+
+
 def warnings_of(result) -> list[str]:
-    """Every warning of ``result``: the pipeline's (if attached) and the Result's own, no repeats."""
+    """Every warning of ``result``: the stored ones, those attached this session and the Result's
+    own, no repeats (compared with their white space collapsed, as the Result stores them)."""
     out: list[str] = []
-    for w in list(getattr(result, _ATTR, [])) + result_warnings(result):
-        if w not in out:
+    seen: set[str] = set()
+    for w in stored_warnings(result) + list(getattr(result, _ATTR, [])) + result_warnings(result):
+        key = " ".join(str(w).split())
+        if key and key not in seen:
+            seen.add(key)
             out.append(w)
     return out

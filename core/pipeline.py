@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 
-from . import import_warnings
 from .errors import InputFormatError
 from .frames import fov_to_focal
 from .import_options import ImportOptions
@@ -150,7 +149,10 @@ def _run(
         progress=scaled(progress, _PERCEPTION_SHARE, 1.0),
         cancel=cancel,
     )
-    result = result_from_world(**kwargs, source=os.path.basename(os.fspath(video_path)))
-    import_warnings.attach(result, obs.warnings)
+    # the front end's warnings are stored in the Result (its 'warnings' key): a Result read back
+    # from its .npz still has them (core.import_warnings.warnings_of)
+    result = result_from_world(
+        **kwargs, source=os.path.basename(os.fspath(video_path)), warnings=list(obs.warnings)
+    )
     progress("done", 1.0)
     return result

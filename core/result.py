@@ -18,7 +18,7 @@ import numpy as np
 from . import frames, geometry, skeleton
 from .errors import ResultFormatError
 
-FORMAT_VERSION = 2  # 2: 'floor' (how the floor under the body was found; W's origin is on it)
+FORMAT_VERSION = 3  # 2: 'floor' (how the floor under the body was found; W's origin is on it); 3: 'warnings'
 NUM_CONTACTS = 6
 NUM_KP = 21
 CONTACT_NAMES = ("left_ankle", "left_foot", "right_ankle", "right_foot", "left_wrist", "right_wrist")
@@ -46,10 +46,11 @@ _SPEC: dict[str, tuple[tuple, str, type]] = {
     "version": ((), "iu", np.int64),
     "source": ((), "U", str),
     "floor": ((), "U", str),
+    "warnings": ((), "U", str),
 }
 KEYS: tuple[str, ...] = tuple(_SPEC)
 # keys added after version 1: the version that added each, and the value an older file means
-_ADDED: dict[str, tuple[int, str]] = {"floor": (2, "")}
+_ADDED: dict[str, tuple[int, str]] = {"floor": (2, ""), "warnings": (3, "")}
 
 
 @dataclass(eq=False)
@@ -80,6 +81,7 @@ class Result:
     version: int
     source: str
     floor: str = ""  # how the floor was found (core.model.floor); "" = not grounded (W keeps the model's)
+    warnings: str = ""  # the import's warnings (core.import_warnings), one a line; "" = none
 
     @property
     def num_frames(self) -> int:
@@ -178,6 +180,7 @@ BODY_SCALE_RANGE = (0.2, 5.0)
 MAX_ROTATION_RAD = 100.0  # axis-angle lengths in 'poses'
 MAX_BETA = 100.0
 MAX_TEXT = 4096
+MAX_WARNINGS_TEXT = 16000  # the .npz member limit is 16 k characters (core.npz_limits)
 
 
 def focal_range_px(width: float) -> tuple[float, float]:
@@ -229,9 +232,14 @@ def _check_ranges(out: dict[str, np.ndarray]) -> None:
     side = 10.0 * max(w, h)
     if float(np.abs(out["kp2d"][..., :2]).max()) > side:
         _fail(f"'kp2d' holds keypoints more than {side:g} px (10 image sides) from the picture.")
-    for key in ("gender", "source", "floor"):
-        if len(str(out[key])) > MAX_TEXT:
-            _fail(f"'{key}' is longer than {MAX_TEXT} characters.")
+    for key, most in (
+        ("gender", MAX_TEXT),
+        ("source", MAX_TEXT),
+        ("floor", MAX_TEXT),
+        ("warnings", MAX_WARNINGS_TEXT),
+    ):
+        if len(str(out[key])) > most:
+            _fail(f"'{key}' is longer than {most} characters.")
 
 
 def _as_result(arrays: dict[str, np.ndarray]) -> Result:
@@ -241,7 +249,7 @@ def _as_result(arrays: dict[str, np.ndarray]) -> Result:
         a = arrays[key]
         if key in scalars:
             kw[key] = scalars[key](a)
-        elif key in ("gender", "source", "floor"):
+        elif key in ("gender", "source", "floor", "warnings"):
             kw[key] = str(a)
         else:
             kw[key] = a
@@ -319,6 +327,26 @@ def _check_local(local_rot: np.ndarray) -> np.ndarray:
     return local_rot
 
 
+def join_warnings(warnings: str | list[str]) -> str:
+    """Warnings as the Result stores them: one a line, no repeats or empty ones, within
+    MAX_WARNINGS_TEXT characters (whole warnings left off past it, with a note saying how many)."""
+    lines = warnings.splitlines() if isinstance(warnings, str) else [str(w) for w in warnings]
+    out: list[str] = []
+    for line in (" ".join(w.split()) for w in lines):
+        if line and line not in out:
+            out.append(line)
+    text, n = "\n".join(out), len(out)
+    while len(text) > MAX_WARNINGS_TEXT and out:
+        out.pop()
+        text = "\n".join(out + [f"({n - len(out)} more warnings left off)"])
+    return text
+
+
+def split_warnings(text: str) -> list[str]:
+    """The stored warnings string as a list (one per line)."""
+    return [w for w in str(text).splitlines() if w.strip()]
+
+
 def result_from_world(
     local_rot: np.ndarray,
     pelvis_w: np.ndarray,
@@ -338,6 +366,7 @@ def result_from_world(
     body_scale: float = 1.0,
     betas: np.ndarray | None = None,
     floor: str = "",
+    warnings: str | list[str] = "",
 ) -> Result:
     """The one constructor: a Result from the W quantities the model produces.
 
@@ -346,6 +375,7 @@ def result_from_world(
     skeleton the motion was made for (J0 = rest_joints[0] gives ``trans``). contact (T, 6),
     kp2d (T, 21, 3), valid (T,), frame_index (T,). R_hc and transl_c default to the values implied
     by the world poses: ``R_hc = cam_R^T R_hw``, ``transl_c = cam_R^T (pelvis_w - cam_t)``.
+    warnings: the import's warnings, one a line (a list is joined; see :func:`join_warnings`).
     """
     local = _check_local(local_rot)
     T, J = local.shape[:2]
@@ -385,6 +415,7 @@ def result_from_world(
         version=FORMAT_VERSION,
         source=str(source),
         floor=str(floor),
+        warnings=join_warnings(warnings),
     )
     return result.validate()
 

@@ -233,6 +233,48 @@ def test_weighted_nms_averages_the_overlapping_cluster_only():
     assert bp.decode_best_detection(boxes, logits, 0.99) is None
 
 
+def test_people_are_counted_after_non_maximum_suppression():
+    a = bp.ssd_anchors()
+    boxes = np.zeros((2254, 12))
+    logits = np.full(2254, -8.0)
+    kp = [[0.40, 0.50], [0.40, 0.20], [0.40, 0.35], [0.40, 0.30]]
+    boxes[100] = _raw_detection(a, 100, (0.40, 0.40), (0.30, 0.50), kp)
+    boxes[101] = _raw_detection(a, 101, (0.42, 0.42), (0.30, 0.50), kp)  # the same person again
+    boxes[2000] = _raw_detection(a, 2000, (0.85, 0.40), (0.20, 0.40), kp)  # another, on the right
+    logits[[100, 101, 2000]] = [3.0, 1.0, 2.0]
+    assert bp.count_people(boxes, logits, 0.5) == (2, 0.0)  # the best is the left one
+    logits[100] = -1.0  # now the right one is the best (101 stays, above 0.5)
+    assert bp.count_people(boxes, logits, 0.5) == (2, 1.0)
+    logits[2000] = -8.0
+    assert bp.count_people(boxes, logits, 0.5) == (1, 0.5)
+    assert bp.count_people(boxes, logits, 0.99) == (0, 0.5)
+
+
+def test_the_detector_counts_people_on_the_frames_it_runs(astronaut):
+    two = np.ascontiguousarray(
+        np.concatenate([astronaut, np.zeros_like(astronaut)[:, :100], astronaut], axis=1)
+    )
+    with bp.BlazePoseOnnx() as pose:  # the bundled models
+        assert pose.process(astronaut) is not None and pose.people_seen == (1, 0.5)
+        pose.reset()
+        assert pose.process(two) is not None and pose.people_seen[0] == 2
+        assert pose.process(two) is not None and pose.people_seen is None  # tracked: no detector run
+
+
+def test_a_video_with_two_people_warns_which_was_tracked(astronaut, tmp_path):
+    from core.perception.frontend import run_frontend
+
+    two = np.concatenate([astronaut, np.zeros_like(astronaut)[:, :100], astronaut], axis=1)
+    path = str(tmp_path / "two.mp4")
+    out = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (two.shape[1], two.shape[0]))
+    for _ in range(4):
+        out.write(np.ascontiguousarray(two[..., ::-1]))
+    out.release()
+    obs = run_frontend(path, camera_source="static")
+    (w,) = [w for w in obs.warnings if w.startswith("Several people are in view on 1 of the 1 frames")]
+    assert "was tracked" in w
+
+
 def test_one_euro_passes_still_values_and_lags_motion():
     f = bp.OneEuro(0.05, 80.0)
     x = np.array([10.0, -3.0])

@@ -272,6 +272,16 @@ def test_a_cut_faststart_mp4_says_how_many_frames_it_decoded(tmp_path):
     obs = run_frontend(str(cut), keypoints_file=str(tmp_path / "kp.npz"), camera_source="static")
     assert 0 < len(obs) < T
     assert any(f"Only {len(obs)} of the {T} frames" in w for w in obs.warnings), obs.warnings
+    # the whole import stores the warning in the Result: a Result read back from its .npz has it
+    from core.pipeline import run_pipeline
+
+    res = run_pipeline(
+        str(cut), ImportOptions(camera_motion="STATIC"), keypoints_file=str(tmp_path / "kp.npz")
+    )
+    assert res.num_frames == len(obs) and f"Only {len(obs)} of the {T} frames" in res.warnings
+    back = load_result(save_result(tmp_path / "cut.npz", res))
+    assert back.warnings == res.warnings
+    assert any(f"Only {len(obs)} of the {T} frames" in w for w in import_warnings.warnings_of(back))
 
 
 def test_two_people_in_view_say_which_was_taken(tmp_path):
@@ -284,6 +294,15 @@ def test_two_people_in_view_say_which_was_taken(tmp_path):
     obs = run_frontend(video, keypoints_file=str(tmp_path / "kp.npz"), camera_source="static")
     (w,) = [w for w in obs.warnings if "Several people" in w]
     assert "on 8 of 8 frames" in w and "the one on the right" in w
+
+
+def test_several_people_seen_by_the_detector_say_which_was_taken():
+    from core.perception.frontend import detector_crowd_warning
+
+    assert detector_crowd_warning([]) == "" and detector_crowd_warning([(1, 0.5), (0, 0.5)]) == ""
+    w = detector_crowd_warning([(2, 0.0), (1, 0.5), (3, 0.0), (0, 0.5)])
+    assert w.startswith("Several people are in view on 2 of the 4 frames where the person detector ran")
+    assert "up to 3" in w and "the one on the left" in w and "was tracked" in w
 
 
 def test_keypoints_far_off_the_image_are_not_a_person(tmp_path):

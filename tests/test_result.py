@@ -86,6 +86,46 @@ def test_save_load_round_trip_keeps_values_and_dtypes(tmp_path):
         )
 
 
+def test_warnings_are_stored_one_a_line_and_round_trip(tmp_path):
+    from core import import_warnings
+
+    m = known_motion(T=8, seed=3)
+    ws = [
+        "Only 5 of the 8 frames could be decoded.",
+        "",
+        "Several  people\nare in view.",
+        "Only 5 of the 8 frames could be decoded.",
+    ]
+    r = result.result_from_world(rest_joints=default_rest_joints(), source="a.mp4", warnings=ws, **m)
+    assert r.warnings == "Only 5 of the 8 frames could be decoded.\nSeveral people are in view."
+    assert r.version == result.FORMAT_VERSION == 3
+    back = result.load_result(result.save_result(tmp_path / "w.npz", r))
+    assert back.warnings == r.warnings and type(back.warnings) is str
+    assert import_warnings.warnings_of(back)[:2] == result.split_warnings(r.warnings)
+    import_warnings.attach(back, ["Several people are in view."])  # the same warning again: shown once
+    assert import_warnings.warnings_of(back).count("Several people are in view.") == 1
+    assert known_result(T=4).warnings == ""
+    many = result.join_warnings([f"warning {i} " + "x" * 1000 for i in range(40)])
+    assert len(many) <= result.MAX_WARNINGS_TEXT and many.endswith("more warnings left off)")
+
+
+@pytest.mark.parametrize("version, dropped", [(2, ("warnings",)), (1, ("warnings", "floor"))])
+def test_older_format_versions_load_without_the_keys_they_lacked(tmp_path, version, dropped):
+    d = _arrays(known_result(T=6, seed=2))
+    for key in dropped:
+        d.pop(key)
+    d["version"] = np.int64(version)
+    back = result.load_result(_write(tmp_path, d, f"v{version}.npz"))
+    assert back.version == version and back.warnings == "" and back.floor == ""
+    d["version"] = np.int64(result.FORMAT_VERSION)  # a version 3 file must have them
+    with pytest.raises(ResultFormatError, match="missing key"):
+        result.load_result(_write(tmp_path, d, "v3.npz"))
+    d = _arrays(known_result(T=6, seed=2))
+    d["warnings"] = np.str_("x" * (result.MAX_WARNINGS_TEXT + 1))
+    with pytest.raises(ResultFormatError, match="'warnings' is longer than"):
+        result.load_result(_write(tmp_path, d, "long.npz"))
+
+
 def test_save_is_atomic(tmp_path, monkeypatch):
     path = tmp_path / "r.npz"
     result.save_result(path, known_result(T=10, seed=5))

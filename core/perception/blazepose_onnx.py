@@ -16,7 +16,8 @@ the constants of that graph (read from the mediapipe 0.10.21 wheel):
    logits), x/y refined from the 64x64 heatmaps (9x9 window, sigmoid weights), projected back
    through the ROI; 39 world landmarks (metres, hip-centred) rotated by the ROI's rotation;
 3. video mode: the next frame's ROI comes from the two auxiliary landmarks (33, 34) the same way,
-   so the detector runs only when tracking is lost; optional one-euro smoothing as mediapipe's
+   so the detector runs only when tracking is lost (where it runs, ``people_seen`` says how many
+   people it found, :func:`count_people`, for the front end's warning); optional one-euro smoothing as mediapipe's
    (landmarks in pixels: min_cutoff 0.05, beta 80, scaled by the body's size; world landmarks:
    0.1, 40; visibility low-pass 0.1; the auxiliary landmarks always: 0.01, 10) at mediapipe's
    simulated 30 fps timestamps.
@@ -212,6 +213,21 @@ def decode_best_detection(
     keypoints become the score-weighted mean over every detection overlapping it by IoU > 0.3.
     Only that first cluster matters (the pose graph keeps one person).
     """
+    found = _candidates(raw_boxes, raw_scores, min_score)
+    if found is None:
+        return None
+    boxes, kps, s = found
+    top = int(np.argmax(s))
+    members = _iou(boxes[top], boxes) > _NMS_IOU
+    members[top] = True
+    w = s[members]
+    box = (boxes[members] * w[:, None]).sum(0) / w.sum()
+    kp = (kps[members] * w[:, None, None]).sum(0) / w.sum()
+    return Detection(box, kp, float(s[top]))
+
+
+def _candidates(raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float):
+    """(boxes (N, 4), keypoints (N, 4, 2), scores (N,)) of the anchors scoring >= min_score, or None."""
     scores = 1.0 / (1.0 + np.exp(-np.clip(raw_scores.astype(np.float64), -100.0, 100.0)))
     keep = np.nonzero(scores >= min_score)[0]
     if len(keep) == 0:
@@ -225,14 +241,31 @@ def decode_best_detection(
     valid = (half[:, 0] >= 0) & (half[:, 1] >= 0)
     if not valid.any():
         return None
-    boxes, kps, s = boxes[valid], kps[valid], scores[keep][valid]
-    top = int(np.argmax(s))
-    members = _iou(boxes[top], boxes) > _NMS_IOU
-    members[top] = True
-    w = s[members]
-    box = (boxes[members] * w[:, None]).sum(0) / w.sum()
-    kp = (kps[members] * w[:, None, None]).sum(0) / w.sum()
-    return Detection(box, kp, float(s[top]))
+    return boxes[valid], kps[valid], scores[keep][valid]
+
+
+def count_people(raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float) -> tuple[int, float]:
+    """How many people the detector's output holds, and where the best one stands among them.
+
+    The candidates scoring >= min_score after non-maximum suppression (IoU > 0.3 with a better one
+    suppresses a candidate, as the weighted NMS of :func:`decode_best_detection` groups them): their
+    number (0 when none), and the share of the others whose box centre is left of the most
+    confident one (0: it is the leftmost, 1: the rightmost; 0.5 when it is alone).
+    """
+    found = _candidates(raw_boxes, raw_scores, min_score)
+    if found is None:
+        return 0, 0.5
+    boxes, _, s = found
+    left = list(np.argsort(-s, kind="stable"))
+    tops = []
+    while left:
+        top = left[0]
+        tops.append(top)
+        rest = np.array(left[1:], dtype=np.int64)
+        left = [] if not len(rest) else list(rest[_iou(boxes[top], boxes[rest]) <= _NMS_IOU])
+    x = (boxes[tops, 0] + boxes[tops, 2]) / 2.0
+    n = len(tops)
+    return n, (float(np.sum(x[1:] < x[0] - 1e-9)) / (n - 1) if n > 1 else 0.5)
 
 
 def remove_letterbox(det: Detection, padding: tuple[float, float, float, float]) -> Detection:
@@ -462,6 +495,9 @@ class BlazePoseOnnx:
     def reset(self) -> None:
         """Forget the tracked person (the next frame runs the detector)."""
         self._roi: NormRect | None = None
+        # (people, where the tracked one stands 0..1) of the detector's last run (count_people);
+        # set by process() on the frames where the detector ran, None on the tracked frames
+        self.people_seen: tuple[int, float] | None = None
         self._timestamp_us = 0
         self._misses = 0
         for f in self._filters.values():
@@ -477,7 +513,8 @@ class BlazePoseOnnx:
         16:9 frame high is only 13 % of its input, too small for a model made for people near the
         camera; a tile as high as the frame shows them at their full size, a half-height tile at twice it.
         """
-        det = self._detect_in(rgb, None)
+        det, seen = self._detect_in(rgb, None)
+        self.people_seen = seen
         if det is not None or not self.tiled_detection:
             self._misses = 0
             return det
@@ -485,23 +522,31 @@ class BlazePoseOnnx:
         if self._misses % _TILE_EVERY != 1:  # a video without anyone: look closer on every third frame only
             return None
         h, w = rgb.shape[:2]
-        found = [d for d in (self._detect_in(rgb, t) for t in detection_tiles(w, h)) if d is not None]
-        return max(found, key=lambda d: d.score) if found else None
+        # tiles overlap: the people of the tile that gave the best detection (none are added up)
+        found = [r for r in (self._detect_in(rgb, t) for t in detection_tiles(w, h)) if r[0] is not None]
+        if not found:
+            return None
+        det, self.people_seen = max(found, key=lambda r: r[0].score)
+        return det
 
-    def _detect_in(self, rgb: np.ndarray, rect: NormRect | None) -> Detection | None:
+    def _detect_in(
+        self, rgb: np.ndarray, rect: NormRect | None
+    ) -> tuple[Detection | None, tuple[int, float]]:
+        """The best detection in rect (None: the whole frame) and count_people's (people, where)."""
         tensor, padding = crop_roi(rgb, rect, _DET_SIZE, (-1.0, 1.0), cv2.BORDER_CONSTANT)
         raw_boxes, raw_scores = self._det.run(["Identity", "Identity_1"], {"input_1": tensor})
         det = decode_best_detection(raw_boxes[0], raw_scores[0, :, 0], self.min_detection_confidence)
+        seen = count_people(raw_boxes[0], raw_scores[0, :, 0], self.min_detection_confidence)
         if det is None:
-            return None
+            return None, seen
         det = remove_letterbox(det, padding)
         if rect is None:
-            return det
+            return det, seen
         x0, y0 = rect.x_center - rect.width / 2, rect.y_center - rect.height / 2
         scale = np.array([rect.width, rect.height])
         origin = np.array([x0, y0])
         box = np.concatenate([origin + det.box[:2] * scale, origin + det.box[2:] * scale])
-        return Detection(box, origin + det.keypoints * scale, det.score)
+        return Detection(box, origin + det.keypoints * scale, det.score), seen
 
     def landmarks_in_roi(self, rgb: np.ndarray, rect: NormRect):
         """(landmarks (39, 5) image-normalised, world (39, 3)) read in rect, or None if no pose."""
@@ -524,6 +569,7 @@ class BlazePoseOnnx:
                 f"{getattr(rgb, 'shape', type(rgb))} {getattr(rgb, 'dtype', '')}"
             )
         self._timestamp_us += _FRAME_STEP_US
+        self.people_seen = None  # set by detect() when the detector runs on this frame
         h, w = rgb.shape[:2]
         roi = None if self.static_image_mode else self._roi
         from_detection = roi is None
@@ -613,6 +659,12 @@ class BlazePoseOnnxDetector:
             num_threads=num_threads,
         )
         self.max_width = max_width
+
+    @property
+    def people_seen(self) -> tuple[int, float] | None:
+        """(people, where the tracked one stands 0..1) when the detector ran on the last frame, else None
+        (BlazePose runs its detector on the first frame and after losing the person, and tracks between)."""
+        return self._pose.people_seen
 
     def __call__(self, frame_bgr: np.ndarray):
         from .keypoints_mediapipe import empty_pose, map_blazepose

@@ -147,6 +147,31 @@ def drop_off_image(kp: np.ndarray, W: int, H: int) -> np.ndarray:
     return kp
 
 
+def _where(pos: float) -> str:
+    """Where a person stands among others: pos is the share of the others left of them."""
+    return "on the left" if pos < 0.34 else ("on the right" if pos > 0.66 else "in the middle")
+
+
+def detector_crowd_warning(seen: list[tuple[int, float]]) -> str:
+    """The warning for several people seen by BlazePose's person detector.
+
+    seen: (people, where the tracked one stands 0..1) for each frame the detector ran on
+    (blazepose_onnx.count_people). It runs on the first frame and on each frame after the person
+    was lost; between those the landmark model follows one person and counts nobody else.
+    """
+    several = [(n, pos) for n, pos in seen if n >= 2]
+    if not several:
+        return ""
+    where = _where(float(np.median([pos for _, pos in several])))
+    return (
+        f"Several people are in view on {len(several)} of the {len(seen)} frames where the person detector "
+        f"ran (up to {max(n for n, _ in several)}; it runs on the first frame and where the person was "
+        f"lost, and one person is followed in between); the one {where} (the most confidently detected) "
+        "was tracked. Trim the frame range, or give a keypoint file with that person only, to track "
+        "someone else."
+    )
+
+
 def crowd_warning(people: list[np.ndarray], kept: np.ndarray, valid: np.ndarray, W: int) -> str:
     """A warning when several people are in view on some frames, saying which one was kept."""
     counts = np.array([int(((p[..., 2] > 0).any(-1)).sum()) for p in people])
@@ -159,8 +184,7 @@ def crowd_warning(people: list[np.ndarray], kept: np.ndarray, valid: np.ndarray,
         xs = [float(np.mean(p[p[:, 2] > 0, 0])) for p in people[t] if (p[:, 2] > 0).any()]
         mine = float(np.mean(kept[t][kept[t][:, 2] > 0, 0]))
         sides.append(sum(x < mine - 1e-6 for x in xs) / max(len(xs) - 1, 1))
-    pos = float(np.median(sides)) if sides else 0.5
-    where = "on the left" if pos < 0.34 else ("on the right" if pos > 0.66 else "in the middle")
+    where = _where(float(np.median(sides)) if sides else 0.5)
     return (
         f"Several people are in view on {int(several.sum())} of {len(people)} frames (up to {counts.max()}); "
         f"the one {where} (the largest, most clearly seen, present longest) was tracked. Trim the frame "
@@ -218,6 +242,7 @@ def run_frontend(
     user_kp = load_keypoints(keypoints_file) if keypoints_file is not None else None
 
     poses: list = []
+    seen_by_detector: list[tuple[int, float]] = []  # (people, where the tracked one is) per detector run
     workers: list[_Worker] = []
     frame_box: dict[int, np.ndarray | None] = {}  # video frame -> the person's box (None: none seen)
     if user_kp is None:
@@ -233,6 +258,9 @@ def run_frontend(
                 state["det"] = BlazePoseOnnxDetector()
             pf = state["det"](frame)
             poses.append(pf)
+            seen = getattr(state["det"], "people_seen", None)
+            if seen is not None:  # the detector ran on this frame (the first, or after a loss)
+                seen_by_detector.append(seen)
             b, ok = box_from_keypoints(pf.kp2d) if pf.found else (None, False)
             with detected:
                 frame_box[index] = b if ok else None
@@ -325,7 +353,9 @@ def run_frontend(
             f"{start + T}..{stop - 1} are missing: the file is cut short or damaged); the import covers "
             f"frames {start}..{start + T - 1}. Re-encode or re-copy the video to import all of it."
         )
-    if user_kp is not None and crowd:
+    if user_kp is None:
+        crowd = detector_crowd_warning(seen_by_detector)
+    if crowd:
         warnings.append(crowd)
     times = variable_frame_times(np.asarray(times_ms, dtype=np.float64) / 1000.0, info.fps)
     if user_kp is None:
