@@ -12,7 +12,6 @@ WA-MPJPE100, Jitter and foot sliding over the static and the moving clips. docs/
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -22,7 +21,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import core.model.trajectory_fusion as fusion  # noqa: E402
 from core.model.onnx_runner import WatchRunner  # noqa: E402
-from core.result import load_result  # noqa: E402
 from evaluation import rendered  # noqa: E402
 
 # (label, {module constant: value}); None: the fusion off
@@ -49,12 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", help="ONNX model (default: the bundled one)")
     args = ap.parse_args(argv)
     runner = WatchRunner(args.model, threads=1)
-    clips = []
-    for folder in args.folders:
-        for clip in rendered.load_index(folder):
-            obs, _ = rendered.observe_clip(folder, clip)
-            if obs is not None:
-                clips.append((clip["protocol"], load_result(os.path.join(folder, clip["truth"])), obs))
+    clips = rendered.scored_clips(args.folders)
     n_static = sum(p == "static" for p, _, _ in clips)
     print(f"{len(clips)} clips ({n_static} static) from {', '.join(args.folders)}")
     print("| variant | " + " | ".join(f"{m} static / moving" for m in METRICS) + " |")

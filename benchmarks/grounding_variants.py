@@ -14,7 +14,6 @@ clips (median for the travel ratio, over clips that travel >= 2 m).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -27,7 +26,6 @@ import core.model.ground_solve as solve  # noqa: E402
 import core.model.trajectory_fusion as fusion  # noqa: E402
 from core.default_body import default_rest_joints  # noqa: E402
 from core.model.onnx_runner import WatchRunner  # noqa: E402
-from core.result import load_result  # noqa: E402
 from evaluation import plausibility, rendered  # noqa: E402
 
 # (label, {(module, constant): value}); None: without the grounding
@@ -69,12 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     runner = WatchRunner(args.model, threads=1)
     rest = default_rest_joints()
-    clips = []
-    for folder in args.folders:
-        for clip in rendered.load_index(folder):
-            obs, _ = rendered.observe_clip(folder, clip)
-            if obs is not None:
-                clips.append((clip["protocol"], load_result(os.path.join(folder, clip["truth"])), obs))
+    clips = rendered.scored_clips(args.folders)
     n_static = sum(p == "static" for p, _, _ in clips)
     print(f"{len(clips)} clips ({n_static} static) from {', '.join(args.folders)}")
     truth = [plausibility.score_result(t, rest) for _, t, _ in clips]

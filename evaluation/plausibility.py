@@ -41,6 +41,8 @@ from core.frames import intrinsics_matrix, project_points
 from core.heading import decompose_heading
 from core.import_options import ImportOptions
 from core.keypoint_layout import keypoints_3d
+from core.model.floor import footprint_spread
+from core.model.smoothing import gaussian_smooth
 from core.result import Result, load_result, result_from_world
 from core.skeleton import forward_kinematics
 from core.soles import sole_points
@@ -89,24 +91,9 @@ def plane_tilt(points: np.ndarray) -> tuple[float, float]:
     normal of the least-squares plane y = a x + b z + c, and the footprints' P95 - P5 extent
     along their main horizontal axis."""
     xz = points[:, [0, 2]]
-    centred = xz - xz.mean(0)
-    _, _, vt = np.linalg.svd(centred, full_matrices=False)
-    along = centred @ vt[0]
-    spread = float(np.percentile(along, 95) - np.percentile(along, 5))
     A = np.column_stack([xz, np.ones(len(points))])
     (a, b, _), *_ = np.linalg.lstsq(A, points[:, 1], rcond=None)
-    return float(np.degrees(np.arctan(np.hypot(a, b)))), spread
-
-
-def gaussian_smooth_1d(x: np.ndarray, sigma: float) -> np.ndarray:
-    """x (T, D) smoothed along time with a Gaussian of ``sigma`` frames (edges reflected)."""
-    if sigma <= 0 or len(x) < 2:
-        return x
-    r = int(np.ceil(3 * sigma))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
-    k /= k.sum()
-    pad = np.pad(x, ((r, r), (0, 0)), mode="reflect" if len(x) > r else "edge")
-    return np.stack([np.convolve(pad[:, d], k, mode="valid") for d in range(x.shape[1])], axis=1)
+    return float(np.degrees(np.arctan(np.hypot(a, b)))), footprint_spread(points)
 
 
 def score_result(result: Result, rest_joints: np.ndarray) -> dict[str, float]:
@@ -165,7 +152,7 @@ def score_result(result: Result, rest_joints: np.ndarray) -> dict[str, float]:
     # pelvis travel and speed, over frames with the person
     idx = np.flatnonzero(valid)
     if len(idx) >= 3:
-        p = gaussian_smooth_1d(result.pelvis_w[idx][:, [0, 2]], SPEED_SMOOTH_S * fps)
+        p = gaussian_smooth(result.pelvis_w[idx][:, [0, 2]], SPEED_SMOOTH_S * fps)
         dt = np.diff(idx) / fps
         step = np.linalg.norm(np.diff(p, axis=0), axis=-1)
         speed = step / dt

@@ -68,6 +68,18 @@ ROWS: dict[str, Row] = {
 SIM_ROW = "simulated observations"
 
 
+def scored_clips(folders: list[str]) -> list[tuple[str, Result, dict[str, np.ndarray]]]:
+    """(protocol, truth, cached observations) of every clip in rendered folders where the front
+    end finds the person: what the settings scripts (benchmarks/*_variants.py) score rows on."""
+    clips = []
+    for folder in folders:
+        for clip in load_index(folder):
+            obs, _ = observe_clip(folder, clip)
+            if obs is not None:
+                clips.append((clip["protocol"], load_result(os.path.join(folder, clip["truth"])), obs))
+    return clips
+
+
 def with_truth_keypoints(obs: dict[str, np.ndarray], truth: Result) -> dict[str, np.ndarray]:
     """The observations with the truth's projected 2D keypoints and boxes, and no 3D landmarks."""
     kp = np.asarray(truth.kp2d, dtype=np.float64)

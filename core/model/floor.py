@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..heading import heading_of, integrate_angular_velocity
+from .foot_lock import rotation_between
 from .smoothing import gaussian_smooth
 
 GRAVITY_SECONDS = 4.0  # s: sigma of the running gravity average for a travelling camera
@@ -72,13 +73,11 @@ def consistent_roll_pitch(
 
 @dataclass
 class Floor:
-    """A floor plane n . x = d in W (n unit, pointing down), how it was found, and its footprints."""
+    """A floor plane n . x = d in W (n unit, pointing down) and how it was found."""
 
     normal: np.ndarray
     d: float
     source: str
-    spread: float = 0.0  # m, the footprints' extent along their main axis
-    inliers: int = 0
 
 
 def footprint_spread(points: np.ndarray) -> float:
@@ -138,26 +137,14 @@ def fit_floor(
         n = np.asarray(gravity, float)
         d = float(np.median(p @ n))
     source = FLOOR_PLANE if plane else FLOOR_HEIGHT
-    return Floor(n, d, source, spread, int((w > 0).sum()))
-
-
-def rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The shortest rotation (3, 3) taking unit vector a onto unit vector b."""
-    v = np.cross(a, b)
-    c = float(a @ b)
-    if c < -1.0 + 1e-12:  # opposite: half a turn about any axis normal to a
-        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+    return Floor(n, d, source)
 
 
 def level_transform(floor: Floor, cam_R0: np.ndarray, cam_t0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(Q (3, 3), o (3,)) with which ``x' = Q (x - o)`` and ``R' = Q R`` put ``floor`` at y' = 0
     with its normal along +Y, the frame-0 camera above the origin, and the frame-0 camera's
     horizontal forward on +Z (its heading kept)."""
-    Q = rotation_onto(floor.normal / np.linalg.norm(floor.normal), _DOWN)
+    Q = rotation_between(floor.normal[None], _DOWN[None])[0]  # the normal points down: never opposite
     Q = heading_of(Q @ cam_R0).T @ Q  # undo the heading the tilt gave the first camera
     c0 = np.asarray(cam_t0, dtype=np.float64)
     o = c0 + (floor.d - floor.normal @ c0) * floor.normal

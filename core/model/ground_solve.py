@@ -3,7 +3,7 @@ in which planted feet stay where they were put and on the floor, the pelvis foll
 and the body stays where the picture shows it.
 
 The pose (every local rotation and ``R_hw``) and the camera's rotation are fixed; the unknowns
-are the pelvis p_t and the camera centre c_t, (T, 3) each, so every sole point is p_t + o_tk with
+are the pelvis p_t and the camera centre c_t, (T, 3) each (and the pelvis step v_t), so every sole point is p_t + o_tk with
 o_tk (T, 4, 3) known from forward kinematics (core.soles). The rows, each a Gaussian with the
 standard deviation named:
 
@@ -11,8 +11,12 @@ standard deviation named:
   a weak prior, because the network's speeds are about half the truth;
 - a planted sole point does not move: ``(p_{t+1} + o_{t+1,k}) - (p_t + o_tk) = 0``, ``STANCE_STEP``
   m per frame over the stance weight, so the pelvis travels as the planted leg moves it;
-- with a floor, a planted sole point is on it: ``y(p_t + o_tk) = 0``, ``FLOOR`` m over the weight
-  (frames without a planted foot, a hop's flight, get no floor row and keep their vertical motion);
+- with a floor, the frame's lowest sole point, where a foot is planted, is on it:
+  ``y(p_t + o_tk) = 0``, ``FLOOR`` m over the weight (:func:`floor_weights`; frames without a
+  planted foot, a hop's flight, get no floor row and keep their vertical motion);
+- the pelvis's acceleration (a third part of the state, v_t = p_{t+1} - p_t, tied to the
+  positions): ``ACCEL`` with a foot planted, ``ACCEL_FLIGHT`` about a free fall in a short flight
+  between two stances (:func:`flight_steps`);
 - camera steps = the network's camera steps, held still where the front end saw no parallax
   (core.model.trajectory_fusion's rule);
 - the camera-space pelvis ``R_cam_t^T (p_t - c_t) = transl_c_t``, tight across the ray and loose
@@ -38,12 +42,9 @@ from .smoothing import gaussian_smooth
 from .trajectory_fusion import (
     CAMERA_STEP,
     CAMERA_STEP_SHARE,
-    STILL_SHARE,
-    STILL_SPEED,
-    STILL_WINDOW,
+    camera_still,
     picture_weights,
     solve_block_tridiagonal,
-    window_share,
 )
 
 PELVIS_STEP = 0.02  # m per 30 Hz frame
@@ -99,11 +100,10 @@ def robust_step_stance(stance: np.ndarray, slide: np.ndarray) -> np.ndarray:
     how far the sole slides over the step under the current paths (slide (T-1, 4), m). A walker's
     swing foot that the network calls planted slides at twice the walking speed where the
     planted one slides at the network's speed error, so the planted foot wins the pelvis."""
-    w = np.minimum(stance[:-1], stance[1:]) / (1.0 + (slide / SLIDE_SCALE) ** 2)
+    both = np.minimum(stance[:-1], stance[1:])
+    w = both / (1.0 + (slide / SLIDE_SCALE) ** 2)
     # a weight that switches from one frame to the next jerks the pelvis (Jitter)
-    return (
-        np.minimum(gaussian_smooth(w, STEP_SMOOTH), np.minimum(stance[:-1], stance[1:])) if STEP_SMOOTH else w
-    )
+    return np.minimum(gaussian_smooth(w, STEP_SMOOTH), both) if STEP_SMOOTH else w
 
 
 def floor_weights(stance: np.ndarray, soles_y: np.ndarray) -> np.ndarray:
@@ -131,15 +131,6 @@ def flight_steps(planted: np.ndarray, max_frames: int = MAX_FLIGHT_FRAMES) -> np
         if b - a <= max_frames and a > 0 and b < len(planted):
             out[a:b] = True
     return out
-
-
-def camera_still(cam_t: np.ndarray, cue: np.ndarray | None) -> np.ndarray:
-    """(T-1,) bool: steps over which the camera is held (no parallax nearby, slow by the network)."""
-    if cue is None:
-        return np.zeros(max(len(cam_t) - 1, 0), bool)
-    no_parallax = window_share(np.asarray(cue)[:, 3] > 0.5, STILL_WINDOW) < STILL_SHARE
-    speed = np.linalg.norm(np.diff(cam_t, axis=0), axis=-1)
-    return no_parallax[:-1] & no_parallax[1:] & (speed < STILL_SPEED)
 
 
 class _NormalEquations:
@@ -279,8 +270,6 @@ def solve_planted(
     (:func:`scaled_prior`); no floor rows. -> (pelvis_w, cam_t, step weights (T-1, 4), the scaled
     prior path (T, 3)))."""
     p, c = pelvis_w, cam_t
-    step = np.minimum(stance[:-1], stance[1:])
-    prior = pelvis_w
     for _ in range(STANCE_ITERATIONS):
         step = robust_step_stance(stance, sole_slide(p, offsets))
         prior = scaled_prior(pelvis_w, offsets, step)

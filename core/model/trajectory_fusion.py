@@ -131,6 +131,17 @@ def _cyclic_reduction(D: np.ndarray, L: np.ndarray, U: np.ndarray, g: np.ndarray
     return x
 
 
+def camera_still(cam_t: np.ndarray, cue: np.ndarray | None) -> np.ndarray:
+    """(T-1,) bool: steps over which the camera is held: the front end measured parallax on under
+    ``STILL_SHARE`` of the frames within ``STILL_WINDOW`` and the network's camera (cam_t (T, 3))
+    is slower than ``STILL_SPEED``; none without a cue (T, 4)."""
+    if cue is None:
+        return np.zeros(max(len(cam_t) - 1, 0), bool)
+    no_parallax = window_share(np.asarray(cue)[:, 3] > 0.5, STILL_WINDOW) < STILL_SHARE
+    speed = np.linalg.norm(np.diff(cam_t, axis=0), axis=-1)
+    return no_parallax[:-1] & no_parallax[1:] & (speed < STILL_SPEED)
+
+
 def picture_weights(transl_c: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rows that hold the body where the picture puts it: (frames t (N,) with the person,
     the camera-space pelvis there (N, 3), the inverse standard deviations (N, 3) of its rows,
@@ -174,8 +185,7 @@ def fuse_trajectories(
     if cue is not None:
         # (almost) no parallax for seconds and slow by the network: the camera is taken to stand (its
         # predicted drift there is 0.05-0.25 m/s on the static renders, which would pull the pelvis)
-        no_parallax = window_share(np.asarray(cue)[:, 3] > 0.5, STILL_WINDOW) < STILL_SHARE
-        still = no_parallax[:-1] & no_parallax[1:] & (speed_c < STILL_SPEED)
+        still = camera_still(c, cue)
         dc = np.where(still[:, None], 0.0, dc)
         sig_c = np.where(still, CAMERA_STILL, sig_c)
     # normal equations of the rows above, block tridiagonal in time over x_t = (p_t, c_t)

@@ -172,7 +172,7 @@ def detector_crowd_warning(seen: list[tuple[int, float]]) -> str:
     )
 
 
-def crowd_warning(people: list[np.ndarray], kept: np.ndarray, valid: np.ndarray, W: int) -> str:
+def crowd_warning(people: list[np.ndarray], kept: np.ndarray, valid: np.ndarray) -> str:
     """A warning when several people are in view on some frames, saying which one was kept."""
     counts = np.array([int(((p[..., 2] > 0).any(-1)).sum()) for p in people])
     several = counts >= 2
@@ -284,7 +284,7 @@ def run_frontend(
     else:  # the person's boxes are known before reading: the camera's pairs are solved at once
         people = [drop_off_image(k, W, H) for k in keypoints_for_frames(user_kp, np.arange(start, stop))]
         kp_all, ok_all = select_person(people)
-        crowd = crowd_warning(people, kp_all, ok_all, W)
+        crowd = crowd_warning(people, kp_all, ok_all)
         # frames are read in order from start: row i = frame start + i
         b_all, b_ok = box_from_keypoints(kp_all)
         frame_box.update(
