@@ -225,7 +225,7 @@ def test_missing_cache_says_how_to_build(tmp_path):
     with pytest.raises(InputFormatError, match="build_motion_cache"):
         read_index(tmp_path)
     with pytest.raises(InputFormatError, match="split"):
-        load_motion_cache(tmp_path, "test")
+        load_motion_cache(tmp_path, "holdout")
 
 
 @pytest.mark.skipif(not (SHARED / "index.csv").is_file(), reason="shared mocap data not present")

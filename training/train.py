@@ -354,10 +354,18 @@ def train(cfg: dict, fresh: bool = False, max_steps: int | None = None, quiet: b
 def init_weights(model: WatchNet, path: str) -> int:
     """Load another run's weights into ``model`` (a fresh optimizer follows); returns its step.
 
-    A branch this config adds (``embed_motion``) may be absent from the checkpoint: it starts as
-    built (a zero output, so the model starts as the checkpoint's). Any other mismatch is an error.
+    ``path`` is a checkpoint (``.pt``) or an exported model (``.onnx``, training.onnx_weights: the
+    bundled model seeds a stage when its checkpoint is gone). A branch this config adds
+    (``embed_motion``) may be absent from the checkpoint: it starts as built (a zero output, so the
+    model starts as the checkpoint's). Any other mismatch is an error.
     """
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    if str(path).endswith(".onnx"):
+        from .onnx_weights import state_dict_from_onnx
+
+        weights, step = state_dict_from_onnx(path)
+        state = {"model": weights, "step": step}
+    else:
+        state = torch.load(path, map_location="cpu", weights_only=False)
     missing, unexpected = model.load_state_dict(state["model"], strict=False)
     bad = [k for k in missing if not k.startswith("embed_motion.")] + list(unexpected)
     if bad:

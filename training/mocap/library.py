@@ -34,11 +34,19 @@ from .clip import Clip
 from .retarget import GROUPS, RetargetResult, retarget
 from .source import SourceMotion, base_name
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: three splits (train / val / test); 1 had 91 and 94 as 'val'
 INDEX_NAME = "index.json"
-# Held out for validation (whole subjects, never part of a trial): 91 is a locomotion subject
-# (walks, figure-eight, turns, a jump turn; 1.6 min) and 94 a dance subject (Indian dance, 2.5 min).
-VAL_SUBJECTS: frozenset[int] = frozenset({91, 94})
+SPLITS = ("train", "val", "test")
+# Whole subjects, never part of a trial (docs/MODEL_CARD.md, "Data and splits").
+# test: the rendered benchmark's subjects, run once per bundled model and never tuned on: 91 is a
+# locomotion subject (walks, figure-eight, turns, a jump turn; 1.9 min), 94 a dance subject (Indian
+# dance, 2.5 min).
+TEST_SUBJECTS: frozenset[int] = frozenset({91, 94})
+# val: every choice of checkpoint, stage, loss weight or post-process constant. 38, 39 and 43 (walks,
+# 0.65 min) came with the third extension and no bundled stage has seen them; 05 (modern dance and
+# walks, 2.6 min) was in the training split of stages 0-15, so it flatters those and what starts
+# from them.
+VAL_SUBJECTS: frozenset[int] = frozenset({5, 38, 39, 43})
 # Length units and skeleton styles of the shared folders (index.csv's ``folder`` column).
 _FOLDER_UNIT = {"bvh_cgspeed_daz": "cm", "bvh_iclone_ccbase": "cm", "bvh_amc2bvh": "cmu"}
 
@@ -164,8 +172,8 @@ def rest_stamp(default_rest: np.ndarray) -> str:
     return f"v{CACHE_VERSION}-{h}"
 
 
-def _split_of(subject: int, val_subjects: frozenset[int]) -> str:
-    return "val" if subject in val_subjects else "train"
+def _split_of(subject: int, val_subjects: frozenset[int], test_subjects: frozenset[int]) -> str:
+    return "test" if subject in test_subjects else "val" if subject in val_subjects else "train"
 
 
 def group_errors(joint_error: np.ndarray) -> dict[str, float]:
@@ -233,7 +241,12 @@ def _stored_stamp(path: Path) -> str | None:
 
 
 def convert_one(
-    src: SourceFile, out_dir: str, stamp: str, val_subjects: frozenset[int], force: bool = False
+    src: SourceFile,
+    out_dir: str,
+    stamp: str,
+    val_subjects: frozenset[int],
+    test_subjects: frozenset[int] = TEST_SUBJECTS,
+    force: bool = False,
 ) -> dict:
     """Convert one source file into the cache (skipped when up to date); returns its index entry.
 
@@ -257,7 +270,7 @@ def convert_one(
     contact = contact_stats(res)
     clip.meta.update(
         name=src.name, subject=src.subject, trial=src.trial, description=src.description,
-        kind=motion_kind(src.description), uneven_floor="uneven" in src.description.lower(), split=_split_of(src.subject, val_subjects), source=src.path,
+        kind=motion_kind(src.description), uneven_floor="uneven" in src.description.lower(), split=_split_of(src.subject, val_subjects, test_subjects), source=src.path,
         stamp=key, contact=contact, seconds_to_convert=time.perf_counter() - t0,
     )  # fmt: skip
     save_clip(out, clip, res.joint_error)
@@ -283,6 +296,7 @@ def build_motion_cache(
     workers: int = 2,
     force: bool = False,
     val_subjects: frozenset[int] | set[int] = VAL_SUBJECTS,
+    test_subjects: frozenset[int] | set[int] = TEST_SUBJECTS,
     progress: ProgressFn = no_progress,
     cancel: CancelToken | None = None,
 ) -> dict:
@@ -300,11 +314,14 @@ def build_motion_cache(
     out_dir.mkdir(parents=True, exist_ok=True)
     stamp = rest_stamp(default_rest_joints())
     val = frozenset(int(s) for s in val_subjects)
+    test = frozenset(int(s) for s in test_subjects)
+    if val & test:
+        raise InputFormatError(f"Subjects {sorted(val & test)} are in both the val and the test split.")
     t0 = time.perf_counter()
     entries: list[dict] = []
     # longest files first so the two workers finish together
     order = sorted(sources, key=lambda s: -Path(s.path).stat().st_size if Path(s.path).exists() else 0)
-    args = [(s, str(out_dir), stamp, val, force) for s in order]
+    args = [(s, str(out_dir), stamp, val, test, force) for s in order]
     if workers <= 1:
         for i, a in enumerate(args):
             cancel.check()
@@ -329,12 +346,13 @@ def build_motion_cache(
                 raise
     entries.sort(key=lambda e: e["name"])
     ok = [e for e in entries if "error" not in e]
-    minutes = {s: sum(e["seconds"] for e in ok if e["split"] == s) / 60.0 for s in ("train", "val")}
+    minutes = {s: sum(e["seconds"] for e in ok if e["split"] == s) / 60.0 for s in SPLITS}
     index = {
         "version": CACHE_VERSION,
         "stamp": stamp,
         "data_dir": str(Path(data_dir).resolve()),
         "val_subjects": sorted(val),
+        "test_subjects": sorted(test),
         "fps": 30.0,
         "minutes": minutes,
         "build_seconds": time.perf_counter() - t0,
@@ -361,13 +379,13 @@ def read_index(cache_dir: str | Path) -> dict:
 def load_motion_cache(
     cache_dir: str | Path, split: str = "train", data_dir: str | Path | None = None
 ) -> list[Clip]:
-    """The cached clips of ``split`` ('train', 'val' or 'all'), sorted by name.
+    """The cached clips of ``split`` ('train', 'val', 'test' or 'all'), sorted by name.
 
     data_dir: when given and the cache is missing or stale (another default skeleton or code
     version), it is (re)built from there first.
     """
-    if split not in ("train", "val", "all"):
-        raise InputFormatError(f"Unknown split {split!r}; use 'train', 'val' or 'all'.")
+    if split not in (*SPLITS, "all"):
+        raise InputFormatError(f"Unknown split {split!r}; use 'train', 'val', 'test' or 'all'.")
     if data_dir is not None:
         from core.default_body import default_rest_joints
 
@@ -378,6 +396,12 @@ def load_motion_cache(
         if not fresh:
             build_motion_cache(data_dir, cache_dir)
     index = read_index(cache_dir)
+    if index.get("version") != CACHE_VERSION:
+        raise InputFormatError(
+            f"The motion cache in {cache_dir} is version {index.get('version')} (splits of then); this "
+            f"code reads version {CACHE_VERSION}: rebuild it with `python -m training.build_motion_cache "
+            f"--data <mocap folder> --out {cache_dir}`."
+        )
     return [
         read_clip(Path(cache_dir) / e["file"])
         for e in index["clips"]
@@ -386,6 +410,6 @@ def load_motion_cache(
 
 
 __all__ = [
-    "SourceFile", "VAL_SUBJECTS", "build_motion_cache", "convert_one", "discover_sources", "load_motion_cache",
+    "SPLITS", "SourceFile", "TEST_SUBJECTS", "VAL_SUBJECTS", "build_motion_cache", "convert_one", "discover_sources", "load_motion_cache",
     "load_source", "motion_kind", "read_clip", "read_index",
 ]  # fmt: skip

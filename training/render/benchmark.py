@@ -245,7 +245,7 @@ def build_benchmark(
     log=print,
     formats: tuple[tuple[int, int, int], ...] = FORMATS,
     min_seconds: float = MIN_SEGMENT_S,
-    split: str = "val",
+    split: str = "test",
     stride: int = 1,
 ) -> dict:
     """Render the benchmark from the cache's 'val' split into ``out_dir``; returns the index dict.
@@ -318,7 +318,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--antialias", default="OFF", help="Workbench render_aa: OFF, FXAA, 5, 8, ...")
     ap.add_argument("--plan", action="store_true", help="print the plan and its size, render nothing")
     ap.add_argument(
-        "--split", default="val", help="'val' (the benchmark) or 'train' (detector-in-the-loop clips)"
+        "--split",
+        default="test",
+        help="'test' (the benchmark), 'val' or 'train' (detector-in-the-loop clips)",
     )
     ap.add_argument(
         "--stride", type=int, default=1, help="take every N-th clip of the plan (spread over subjects)"
