@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from training.simulation import CAMERA_KIND_NAMES, ClipPool, SimConfig, sample_window  # noqa: E402
-from training.simulation.synthetic import synthetic_clips  # noqa: E402
+from training.synthetic import synthetic_clips  # noqa: E402
 
 
 def main() -> None:

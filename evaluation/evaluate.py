@@ -1,6 +1,7 @@
 """Evaluate a WATCH model on held-out motion through simulated camera protocols, or a Result file.
 
     python -m evaluation.evaluate --model core/assets/watch_small.onnx --cache cache/motion --split val
+    (--split test: the benchmark's subjects, for the once-per-model report; val for every choice)
     python -m evaluation.evaluate --model M.onnx --synthetic 4          # procedural walks, no data
     python -m evaluation.evaluate --result pred.npz --gt truth.npz
 
@@ -226,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", help="ONNX model (default: the bundled one)")
     ap.add_argument("--cache", help="motion cache directory (training.mocap)")
-    ap.add_argument("--split", default="val")
+    ap.add_argument("--split", default="val", help="val (choices; default) or test (the report)")
     ap.add_argument("--synthetic", type=int, default=0, help="use N procedural walks instead of a cache")
     ap.add_argument("--frames", type=int, default=600, help="frames per clip (30 Hz)")
     ap.add_argument("--clips", type=int, default=0, help="at most this many clips (0 = all)")

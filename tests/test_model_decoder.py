@@ -35,7 +35,7 @@ def test_decoding_targets_recovers_ground_truth(protocol: str) -> None:
 
 def test_decoder_agrees_with_the_training_simulation() -> None:
     sim = pytest.importorskip("training.simulation")
-    from training.simulation.synthetic import synthetic_clips
+    from training.synthetic import synthetic_clips
 
     clips = synthetic_clips(np.random.default_rng(0), count=3, num_frames=200)
     for i in range(3):

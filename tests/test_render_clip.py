@@ -166,7 +166,7 @@ class _FakeClip:
             30.0,
         )
         self.rest_joints = motion.rest_joints()[:22]
-        self.meta = {"name": name, "split": "val"}
+        self.meta = {"name": name, "split": "test"}
 
     @property
     def num_frames(self) -> int:
@@ -207,7 +207,7 @@ def test_benchmark_builds_and_resumes(tmp_path, monkeypatch):
     from training.render.clip_render import RenderSettings
 
     clips = [_FakeClip("91_01", _walk(14, seed=4))]
-    monkeypatch.setattr(mocap, "load_motion_cache", lambda cache, split: clips if split == "val" else [])
+    monkeypatch.setattr(mocap, "load_motion_cache", lambda cache, split: clips if split == "test" else [])
     logs: list[str] = []
     kw = dict(
         max_clips=2, seconds=1.0, settings=RenderSettings(shadows=False), log=logs.append,

@@ -128,7 +128,7 @@ def test_the_noise_fit_moves_the_simulation_towards_the_measured_residuals() -> 
     from training.simulation import SimConfig, sample_window
     from training.simulation.noise_fit import fit_noise, overrides_toml
     from training.simulation.observations import KP_NOISE_FACTOR
-    from training.simulation.synthetic import synthetic_clips
+    from training.synthetic import synthetic_clips
 
     sim = [{"kp_error_over_box": [0.01] * 21, "swap_frames": 0.004, "missing_in_view": 0.03}] * 3
     real = [{"kp_error_over_box": [0.02] * 10 + [0.01] * 11, "swap_frames": 0.06, "missing_in_view": 0.0,
@@ -270,7 +270,7 @@ def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets
     from core.result import load_result
     from training.detector_windows import detector_window, load_detector_clips
     from training.simulation import SimConfig, sample_window
-    from training.simulation.synthetic import synthetic_clips
+    from training.synthetic import synthetic_clips
     from training.train import make_sampler
 
     clips = load_detector_clips([str(small_benchmark)], log=lambda *_: None)

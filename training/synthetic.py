@@ -1,7 +1,8 @@
 """Consistent ground-truth sequences through simulated camera protocols (numpy, no torch).
 
 A small, self-contained stand-in for the training simulation (training.simulation): it
-films a body motion (a mocap clip or a procedural walk) with one of four camera protocols
+films a body motion (a mocap clip or a procedural walk: procedural_motion; synthetic_motion and
+synthetic_clips give the same walk as the simulation's Motion) with one of four camera protocols
 (static, follow, orbit, handheld) and returns a dict with every window_spec key, built with the
 same core functions the decoder inverts (core.heading, core.cliff). Used by the evaluation harness
 on held-out motion, by tests (decoder round trips, network shapes) and by training smoke runs.
@@ -16,7 +17,7 @@ import numpy as np
 
 from core import default_body
 from core.cliff import bbox_feature, box_from_keypoints, normalize_keypoints, translation_to_weak_cam
-from core.geometry import matrix_to_6d, rot_x, rot_y, rot_z
+from core.geometry import axis_angle_to_matrix, matrix_to_6d, rot_x, rot_y, rot_z
 from core.heading import (
     body_angular_velocity,
     heading_of,
@@ -30,6 +31,9 @@ from core.model.output_layout import CONTACT_JOINTS
 from core.skeleton import forward_kinematics
 from core.window_spec import NET_FPS, OUTPUTS
 
+from .simulation.cameras import band_noise
+from .simulation.motion import Motion
+
 PROTOCOLS = ("static", "follow", "orbit", "handheld")
 STATIC_SPEED = 0.15  # m/s: contact label threshold (supp. B.4)
 
@@ -41,15 +45,65 @@ def default_rest_joints(scale: float = 1.0) -> np.ndarray:
     return default_body.default_rest_joints()[:22] * scale
 
 
+def upright_facing(heading: np.ndarray | float) -> np.ndarray:
+    """R_hw of an upright body facing W's horizontal direction (sin h, 0, cos h) -> (..., 3, 3).
+
+    heading 0 faces +Z (away from a frame-0 camera); R_x(180 deg) (DESIGN.md) is heading pi.
+    """
+    return rot_y(np.asarray(heading, dtype=np.float64) + np.pi) @ rot_x(np.pi)
+
+
 def procedural_motion(T: int, rng: np.random.Generator, scale: float = 1.0) -> dict[str, np.ndarray]:
-    """A walk with turns and swinging limbs: local_rot (T, 22, 3, 3) (joint 0 = R_hw), pelvis_w (T, 3)."""
-    t = np.arange(T) / NET_FPS
+    """A walk at a random speed (0-1.6 m/s) with slowly wandering turns, at the network's rate:
+    local_rot (T, 22, 3, 3) (joint 0 = R_hw), pelvis_w (T, 3), rest_joints (22, 3)."""
     speed = rng.uniform(0.0, 1.6)
-    turn = np.cumsum(rng.normal(0.0, 0.02, T)) * rng.uniform(0, 1)
-    yaw = rng.uniform(-np.pi, np.pi) + np.cumsum(turn) / NET_FPS
-    freq = 0.9 + 0.6 * speed + rng.uniform(-0.1, 0.1)
+    turn = np.cumsum(rng.normal(0.0, 0.02, T)) * rng.uniform(0, 1)  # rad/s, a random walk
+    return _walk(T, rng, speed, turn, scale, NET_FPS)
+
+
+def synthetic_motion(
+    num_frames: int,
+    rng: np.random.Generator,
+    speed: float = 1.3,
+    turn_rate: float = 0.0,
+    body_scale: float = 1.0,
+    kind: str = "walking",
+    noise_deg: float = 3.0,
+    fps: float = 30.0,
+) -> Motion:
+    """The same walk at ``speed`` m/s (0: in place) turning ``turn_rate`` rad/s, with band-limited
+    noise of ``noise_deg`` on every joint, as a training.simulation Motion (for the simulation's
+    tests and benchmarks: motion for exercising it, not for training a model)."""
+    m = _walk(num_frames, rng, speed, np.full(num_frames, float(turn_rate)), body_scale, fps)
+    rot = m["local_rot"]
+    wiggle = band_noise(rng, (num_frames, 22, 3), 6.0) * np.deg2rad(noise_deg)
+    rot[:, 1:] = rot[:, 1:] @ axis_angle_to_matrix(wiggle[:, 1:])
+    meta = {"kind": kind, "name": f"synthetic_{kind}"}
+    return Motion(rot, m["pelvis_w"], m["rest_joints"], float(body_scale), fps, meta)
+
+
+def synthetic_clips(rng: np.random.Generator, count: int = 8, num_frames: int = 180) -> list[Motion]:
+    """A mix of walking, running, turning and in-place clips of varying length and body scale."""
+    kinds = [("walking", 1.3, 0.0), ("running", 3.0, 0.0), ("walking", 1.0, 0.6), ("dance", 0.0, 0.0)]
+    out = []
+    for i in range(count):
+        kind, speed, turn = kinds[i % len(kinds)]
+        n = int(num_frames * rng.uniform(0.5, 1.5))
+        out.append(synthetic_motion(n, rng, speed * rng.uniform(0.8, 1.2), turn * rng.choice([-1, 1]),
+                                    float(rng.uniform(0.9, 1.1)), kind))  # fmt: skip
+    return out
+
+
+def _walk(
+    T: int, rng: np.random.Generator, speed: float, turn: np.ndarray, scale: float, fps: float
+) -> dict[str, np.ndarray]:
+    """The gait: swinging hips, knees and arms at a stride rate that grows with ``speed`` (m/s),
+    the heading turning ``turn`` (T,) rad/s from a random start; dict as procedural_motion's."""
+    t = np.arange(T) / fps
+    yaw = rng.uniform(-np.pi, np.pi) + np.cumsum(turn) / fps
+    freq = 0.9 + 0.6 * min(speed, 1.6) + rng.uniform(-0.1, 0.1)
     phase = 2 * np.pi * freq * t + rng.uniform(0, 2 * np.pi)
-    amp = 0.15 + 0.35 * speed / 1.6
+    amp = 0.15 + 0.35 * min(speed, 1.6) / 1.6
     tilt = rot_x(0.05 * np.sin(2 * phase)) @ rot_z(0.04 * np.sin(phase))
     R_hw = rot_y(yaw) @ rot_x(np.pi) @ tilt
     local = np.broadcast_to(np.eye(3), (T, 22, 3, 3)).copy()
@@ -65,9 +119,9 @@ def procedural_motion(T: int, rng: np.random.Generator, scale: float = 1.0) -> d
     local[:, 19] = rot_y(-0.3 - 0.2 * np.sin(phase))
     local[:, 15] = rot_y(0.3 * np.sin(0.3 * t + rng.uniform(0, 6)))
     forward = np.einsum("tij,j->ti", rot_y(yaw), [0.0, 0.0, -1.0])  # R_hw e_z
-    pelvis = np.cumsum(forward * speed / NET_FPS, axis=0)
+    pelvis = np.cumsum(forward * speed / fps, axis=0)
     rest = default_rest_joints(scale)
-    pelvis[:, 1] = -rest[0, 1] - 0.02 * np.abs(np.sin(phase)) * speed
+    pelvis[:, 1] = -rest[0, 1] - 0.02 * np.abs(np.sin(phase)) * min(speed, 1.6)
     return {"local_rot": local, "pelvis_w": pelvis, "rest_joints": rest}
 
 

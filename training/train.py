@@ -99,7 +99,7 @@ def make_sampler(data: dict, split: str) -> Sampler:
 
     sim_cfg = SimConfig(**data.get("simulation", {}))
     if source == "simulation_synthetic":  # the simulation on its own procedural clips (wiring checks)
-        from .simulation.synthetic import synthetic_clips
+        from .synthetic import synthetic_clips
 
         clips = synthetic_clips(np.random.default_rng(0 if split == "train" else 1), count=8, num_frames=240)
     else:

@@ -1,4 +1,4 @@
-"""The rendered benchmark: held-out motion (split 'val' of the motion cache) filmed under five camera
+"""The rendered benchmark: held-out motion (split 'test' of the motion cache) filmed under five camera
 protocols, as .mp4 videos with ground-truth Results that an evaluation scores any Result against.
 
     python -m training.render.benchmark --cache cache/motion --out cache/benchmark [--clips N] [--seconds S]
@@ -248,7 +248,7 @@ def build_benchmark(
     split: str = "test",
     stride: int = 1,
 ) -> dict:
-    """Render the benchmark from the cache's 'val' split into ``out_dir``; returns the index dict.
+    """Render the benchmark from the cache's 'test' split into ``out_dir``; returns the index dict.
 
     ``split='train'`` renders training-subject motion the same way instead: the detector-in-the-loop
     clips whose front-end residuals fit the simulation's noise (never scored as a benchmark).
