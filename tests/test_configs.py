@@ -18,10 +18,10 @@ CONFIGS = ROOT / "training" / "configs"
 
 # The bundled model's lineage, first stage to last (the bundled one): config, the config whose
 # checkpoint it starts from, and how: "init" (train.init_from: the weights, a fresh optimizer) or
-# "resume" (the parent's last.pt copied into this out_dir, optimizer and all: the trainer resumes
-# only from <out_dir>/last.pt; MODEL_CARD's "Reproduce" has the copy). The digest is the sha256 of
-# the merged config (json, sorted keys), taken from the full configs and the recipe's --set as they
-# were run (commit 473fbbb): a stage that ran is history, a new stage is a new overlay.
+# "resume" (train.resume_from: the parent's last.pt, optimizer and all; when the stages ran, the
+# recipe copied it into this out_dir by hand). The digest is the sha256 of the merged config (json,
+# sorted keys) without resume_from, taken from the full configs and the recipe's --set as they were
+# run (commit 473fbbb): a stage that ran is history, a new stage is a new overlay.
 LINEAGE = [
     (0, "cpu_stage0.toml", None, None, "79750a889da3a837"),
     (1, "cpu_small.toml", "cpu_stage0.toml", "resume", "0b9b454e226e5fc0"),
@@ -41,7 +41,8 @@ def _load(name: str) -> dict:
 
 
 def _digest(cfg: dict) -> str:
-    return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:16]
+    ran = {**cfg, "train": {k: v for k, v in cfg.get("train", {}).items() if k != "resume_from"}}
+    return hashlib.sha256(json.dumps(ran, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def test_an_overlay_overrides_its_base_key_by_key(tmp_path: Path) -> None:
@@ -126,11 +127,9 @@ def test_every_stage_starts_from_a_checkpoint_another_stage_writes() -> None:
             continue
         if how == "init":
             assert train["init_from"] in (f"{out[parent]}/last.pt", f"{out[parent]}/best.pt"), name
-        else:  # resumed from a copy of the parent's last.pt, as the recipe does
+        else:  # resumed from the parent's last.pt, optimizer and all
             assert "init_from" not in train, name
-            assert f"cp {out[parent]}/last.pt {out[name]}/" in card, (
-                f"stage {stage}: the copy is not in MODEL_CARD"
-            )
+            assert train["resume_from"] == f"{out[parent]}/last.pt", name
             assert train["steps"] > _load(parent)["train"]["steps"], name
         assert train["schedule_from"] < train["steps"], name
         assert f"training/configs/{name}" in card, (

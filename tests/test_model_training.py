@@ -17,6 +17,7 @@ CONFIG = Path(__file__).resolve().parent.parent / "training" / "configs" / "cpu_
 
 def _cfg(tmp: Path, name: str) -> dict:
     cfg = T.load_config(CONFIG)
+    cfg["train"].pop("resume_from")  # stage 0's checkpoint: these runs start from scratch
     cfg["model"].update(d_model=32, layers=1, heads=2, dropout=0.1)
     cfg["data"].update(source="synthetic", window=24, batch_size=2, val_windows=2)
     cfg["train"].update(steps=4, warmup=2, val_every=2, log_every=1, threads=1, max_minutes=0,
@@ -59,7 +60,7 @@ def test_exported_checkpoint_loads_in_onnxruntime(tmp_path: Path) -> None:
     T.main(["--config", str(CONFIG), "--fresh", "--max-steps", "1", "--set", "data.source=synthetic",
             "--set", "model.d_model=32", "--set", "model.layers=1", "--set", "data.window=16",
             "--set", "data.batch_size=2", "--set", "data.val_windows=2", "--set", "train.threads=1",
-            "--set", f"train.out_dir='{tmp_path / 'c'}'", "--set", f"train.log_dir='{tmp_path / 'logs'}'"])  # fmt: skip
+            "--set", "train.resume_from=''", "--set", f"train.out_dir='{tmp_path / 'c'}'", "--set", f"train.log_dir='{tmp_path / 'logs'}'"])  # fmt: skip
     out = tmp_path / "m.onnx"
     assert export.main([str(tmp_path / "c" / "last.pt"), str(out), "--meta", "data=synthetic"]) == 0
     m = load_model(out, threads=1)
@@ -113,3 +114,16 @@ def test_init_from_adds_the_motion_branch_as_a_no_op(tmp_path: Path) -> None:
     wide = WatchNet(NetConfig(d_model=64, layers=1, heads=2))
     with pytest.raises((ValueError, RuntimeError)):
         T.init_weights(wide, base["checkpoint"])
+
+
+def test_a_stage_resumes_another_runs_last_checkpoint_with_its_optimizer(tmp_path: Path) -> None:
+    parent = T.train(_cfg(tmp_path, "parent"), fresh=True, quiet=True)
+    cfg = _cfg(tmp_path, "child")
+    cfg["train"].update(steps=6, schedule_from=4, resume_from=parent["checkpoint"])
+    child = T.train(cfg, quiet=True)
+    assert child["step"] == 6  # went on from the parent's step 4
+    state = torch.load(child["checkpoint"], weights_only=False)
+    assert len(state["opt"]["state"]) > 0 and int(state["step"]) == 6
+    cfg["train"]["init_from"] = parent["checkpoint"]
+    with pytest.raises(ValueError, match="exclusive"):
+        T.train(cfg, fresh=True, quiet=True)

@@ -4,7 +4,9 @@ Windows come from the simulation (training.simulation.sample_window over the mot
 of training.mocap, 'train' split; validation on the held-out subjects of the 'val' split) or,
 with ``data.source = "synthetic"``, from training.synthetic (procedural walks, for smoke
 tests). Checkpoints (``<out_dir>/last.pt``) resume exactly: the data of step s is drawn from
-``default_rng([seed, s])``. A one-line progress display shows the loss, steps/s and the latest
+``default_rng([seed, s])``. A stage starts from another run by ``train.resume_from`` (its
+last.pt: weights, optimizer, step; used when the stage's own last.pt does not exist yet) or
+``train.init_from`` (weights only, a fresh optimizer; a .pt or an exported .onnx). A one-line progress display shows the loss, steps/s and the latest
 validation numbers; a JSON-lines log goes to ``<log_dir>/<run>.jsonl``.
 """
 
@@ -276,12 +278,25 @@ def train(cfg: dict, fresh: bool = False, max_steps: int | None = None, quiet: b
     log_path = log_dir / f"{out_dir.name}.jsonl"
     ckpt = out_dir / "last.pt"
     step, best = 0, float("inf")
+    if tr.get("resume_from") and tr.get("init_from"):
+        raise ValueError("train.resume_from and train.init_from are exclusive: continue a run or seed one")
     if ckpt.exists() and not fresh:
         state = torch.load(ckpt, map_location="cpu", weights_only=False)
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["opt"])
         step, best = int(state["step"]), float(state.get("best", best))
         if "torch_rng" in state:  # dropout masks continue as if never interrupted
+            torch.set_rng_state(state["torch_rng"])
+    elif tr.get("resume_from"):  # another run's last.pt, optimizer and all: a stage that continues it
+        if not Path(tr["resume_from"]).is_file():
+            raise FileNotFoundError(
+                f"train.resume_from {tr['resume_from']} does not exist: train the stage that writes it first"
+            )
+        state = torch.load(str(tr["resume_from"]), map_location="cpu", weights_only=False)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        step = int(state["step"])  # best starts over: the stage's validation windows are its own
+        if "torch_rng" in state:
             torch.set_rng_state(state["torch_rng"])
     elif tr.get("init_from"):
         step = init_weights(model, str(tr["init_from"]))
