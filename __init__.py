@@ -6,12 +6,12 @@ can be used (and tested) from plain Python; Blender calls :func:`register`.
 
 
 def register() -> None:
-    from .watch_blender import registration
+    from .operators import registration
 
     registration.register()
 
 
 def unregister() -> None:
-    from .watch_blender import registration
+    from .operators import registration
 
     registration.unregister()

@@ -32,8 +32,8 @@ def registered_addon(suffix: str, preferences: bool = False, commands: dict | No
     """
     import bpy
 
+    from operators import registration
     from watch_blender import preferences as prefs
-    from watch_blender import registration
 
     addon = None
     if preferences:

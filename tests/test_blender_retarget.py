@@ -157,7 +157,7 @@ def test_stored_map_edit_and_errors_leave_the_scene_as_it_was():
 
 
 def test_operator_runs_on_the_selection():
-    from watch_blender import registration
+    from operators import registration
 
     registration.register()
     try:

@@ -209,6 +209,12 @@ def test_nothing_shipped_reaches_torch_scipy_training_or_evaluation():
     assert not bad, "the shipped modules reach:\n" + "\n".join(bad)
 
 
+def test_the_blender_side_never_imports_the_operators():
+    """operators -> watch_blender -> core: registration sits with the operators, above both."""
+    bad = violations(GRAPH, modules_of(GRAPH, "watch_blender"), {"operators"})
+    assert not bad, "watch_blender/ reaches the operators:\n" + "\n".join(bad)
+
+
 def test_training_never_imports_evaluation():
     bad = violations(GRAPH, modules_of(GRAPH, "training"), FORBIDDEN_IN_TRAINING)
     assert not bad, "training/ reaches (evaluation imports training, not the reverse):\n" + "\n".join(bad)
@@ -219,7 +225,7 @@ def test_the_closure_follows_what_the_add_on_runs():
     imports are all inside functions) the walk must reach the operators, the pipeline, the network's
     runner and the Blender modules, through relative, function-level and core_module imports."""
     reached, external = closure(GRAPH, [ROOT_MODULE])
-    for m in ("watch_blender.registration", "operators.import_video", "watch_blender.job_runner",
+    for m in ("operators.registration", "operators.import_video", "watch_blender.job_runner",
               "core.pipeline", "core.model.predict", "core.perception.frontend", "core.result"):  # fmt: skip
         assert m in reached, m
     assert {"bpy", "numpy", "cv2", "onnxruntime"} <= set(external)
@@ -380,7 +386,7 @@ def test_the_module_level_checker_skips_functions(tmp_path):
 def test_root_init_imports_no_bpy_at_load():
     """Blender loads the root __init__.py before register(); core stays usable without bpy."""
     assert not _module_level_imports(ROOT / "__init__.py")
-    assert {n.split(".")[0] for n, _ in GRAPH.imports[ROOT_MODULE]} == {"watch_blender"}
+    assert {n.split(".")[0] for n, _ in GRAPH.imports[ROOT_MODULE]} == {"operators"}
 
 
 def test_manifest():

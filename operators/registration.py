@@ -1,17 +1,18 @@
 """register()/unregister() of everything the add-on adds: preferences, operators, the sidebar
 panel, the File > Import / Export and Object > Animation menu entries and the 'watch' command-line
-command."""
+command. It sits with the operators, the top of the add-on's imports (operators -> watch_blender ->
+core), so that nothing on the Blender side imports the operators back."""
 
 from __future__ import annotations
 
 import bpy
 
-from . import cli, panel, preferences
+from . import export_motion, import_video, retarget
 
 try:
-    from ..operators import export_motion, import_video, retarget
-except ImportError:  # watch_blender and operators imported as top-level packages (tests)
-    from operators import export_motion, import_video, retarget
+    from ..watch_blender import cli, panel, preferences
+except ImportError:  # operators imported as a top-level package (tests)
+    from watch_blender import cli, panel, preferences
 
 _CLASSES = (
     preferences.CLASSES + import_video.CLASSES + export_motion.CLASSES + retarget.CLASSES + panel.CLASSES
