@@ -27,3 +27,15 @@ class InputFormatError(WatchError):
 
 class Cancelled(WatchError):
     """The user cancelled a long-running job; nothing was changed."""
+
+
+class PersonIndexError(InputFormatError):
+    """The person option asks for the k-th person from the left, and fewer people were found.
+
+    ``index`` is the k asked for (0-based), ``found`` how many people the first frame with anyone
+    in view held.
+    """
+
+    def __init__(self, message: str, index: int = 0, found: int = 0):
+        super().__init__(message)
+        self.index, self.found = index, found

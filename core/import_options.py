@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from .errors import InputFormatError, ModelFileError
+from .perception.person_track import parse_person
 
 FOV_DEG_RANGE = (5.0, 170.0)  # as core.result.FOV_DEG_RANGE: what Blender's camera lens can match
 MIN_FOCAL_PX = 0.5  # 170 degrees on a 16 px image is 0.7 px
@@ -70,6 +71,9 @@ class ImportOptions:
 
     ``keypoints_file``: 2D keypoints from another detector (core.perception.keypoint_files) used
     instead of BlazePose. ``model_path``: a WATCH ONNX model other than the bundled one.
+    ``person``: who is tracked when several people are in view (core.perception.person_track):
+    ``"largest"``, ``"central"`` (nearest the picture's centre) or an index k >= 0 (int or digit
+    string: the k-th person from the left, 0 = leftmost, on the first frame with anyone in view).
     ``threads``: CPU threads for onnxruntime and OpenCV (0: their defaults, all cores).
     """
 
@@ -89,6 +93,7 @@ class ImportOptions:
     collection_name: str | None = None
     keypoints_file: str | None = None
     model_path: str | None = None
+    person: str | int = "largest"
     threads: int = 0
 
     def validate(self) -> ImportOptions:
@@ -156,6 +161,7 @@ class ImportOptions:
                 f"The WATCH model file '{self.model_path}' was not found. Give its path, or leave it empty "
                 "for the bundled model."
             )
+        parse_person(self.person)  # InputFormatError naming the allowed values
         if not (isinstance(self.threads, int | np.integer) and 0 <= self.threads <= 1024):
             raise InputFormatError(
                 f"threads must be a whole number >= 0 (0: all cores), got {self.threads!r}."

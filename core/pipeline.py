@@ -79,7 +79,7 @@ def observe(
     cancel: CancelToken | None = None,
     keypoints_file: str | None = None,
 ) -> Observations:
-    """The perception stage with the user's options: focal length, frame range, camera source."""
+    """The perception stage with the user's options: focal length, frame range, camera source, person."""
     video_path = os.fspath(video_path)
     info = probe_video(video_path)
     frame_range = (
@@ -99,6 +99,7 @@ def observe(
         progress=progress,
         cancel=cancel,
         info=info,  # probed once
+        person=options.person,
     )
 
 

@@ -46,6 +46,25 @@ CAMERA_ITEMS = [
     ),
     ("GYRO", "Gyro CSV", "Camera rotation rates from a gyro CSV file"),
 ]
+PERSON_ITEMS = [
+    ("LARGEST", "Largest", "The largest person (with a keypoint file: large, clearly seen, present longest)"),
+    ("CENTRAL", "Most Central", "The person nearest the picture's centre on the first frame with anyone"),
+    ("INDEX", "By Position", "The N-th person from the left (0 = leftmost) on the first frame with anyone"),
+]
+
+
+def person_option(mode: str, index: int) -> str | int:
+    """ImportOptions.person from the operator's Person menu and index: 'largest', 'central' or the index."""
+    return index if mode == "INDEX" else mode.lower()
+
+
+def person_menu(person: str | int) -> tuple[str, int]:
+    """The operator's (Person menu, index) for an ImportOptions.person value (for its defaults)."""
+    person = core_module("perception.person_track").parse_person(person)
+    return ("INDEX", person) if isinstance(person, int) else (person.upper(), 0)
+
+
+DEFAULT_PERSON_MODE, DEFAULT_PERSON_INDEX = person_menu(options_mod.ImportOptions.person)
 
 
 class _SceneOptions:
@@ -99,6 +118,19 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
         "body stays on the video (off: the model's trajectory alone, which drifts)",
     )
 
+    person_mode: EnumProperty(
+        name="Person",
+        items=PERSON_ITEMS,
+        default=DEFAULT_PERSON_MODE,
+        description="Who is tracked when several people are in view",
+    )
+    person_index: IntProperty(
+        name="Index",
+        description="Which person, counted from the left from 0, on the first frame with anyone in view",
+        min=0,
+        default=DEFAULT_PERSON_INDEX,
+    )
+
     _job = None
     _timer = None
     _opts = None
@@ -120,6 +152,9 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
             lay.prop_search(self, "camera_object", bpy.data, "objects")
         elif self.camera_motion == "GYRO":
             lay.prop(self, "gyro_csv")
+        lay.prop(self, "person_mode")
+        if self.person_mode == "INDEX":
+            lay.prop(self, "person_index")
         lay.prop(self, "mesh")
         lay.prop(self, "foot_lock")
         row = lay.row()
@@ -155,6 +190,7 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
             camera_fusion=self.camera_fusion,
             collection_name=self.collection or None,
             threads=preferences.threads(),
+            person=person_option(self.person_mode, self.person_index),
         )
         if self.camera_motion == "SCENE_CAMERA":
             cam = bpy.data.objects.get(self.camera_object)

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 import pytest
 
+from core import errors
 from core.errors import InputFormatError, ModelFileError
 from core.perception import blazepose_onnx as bp
 from scripts import convert_blazepose as cb
@@ -238,9 +239,10 @@ def test_people_are_counted_after_non_maximum_suppression():
     boxes = np.zeros((2254, 12))
     logits = np.full(2254, -8.0)
     kp = [[0.40, 0.50], [0.40, 0.20], [0.40, 0.35], [0.40, 0.30]]
+    kp_right = [[0.85, 0.50], [0.85, 0.25], [0.85, 0.37], [0.85, 0.33]]
     boxes[100] = _raw_detection(a, 100, (0.40, 0.40), (0.30, 0.50), kp)
     boxes[101] = _raw_detection(a, 101, (0.42, 0.42), (0.30, 0.50), kp)  # the same person again
-    boxes[2000] = _raw_detection(a, 2000, (0.85, 0.40), (0.20, 0.40), kp)  # another, on the right
+    boxes[2000] = _raw_detection(a, 2000, (0.85, 0.40), (0.20, 0.40), kp_right)  # another, on the right
     logits[[100, 101, 2000]] = [3.0, 1.0, 2.0]
     assert bp.count_people(boxes, logits, 0.5) == (2, 0.0)  # the best is the left one
     logits[100] = -1.0  # now the right one is the best (101 stays, above 0.5)
@@ -248,6 +250,92 @@ def test_people_are_counted_after_non_maximum_suppression():
     logits[2000] = -8.0
     assert bp.count_people(boxes, logits, 0.5) == (1, 0.5)
     assert bp.count_people(boxes, logits, 0.99) == (0, 0.5)
+
+
+def _det(hips, circle, score, box=None):
+    """An image-normalised Detection: hip centre, body-circle point (x, y), score."""
+    hips, circle = np.asarray(hips, float), np.asarray(circle, float)
+    box = np.array(box if box is not None else [*(hips - 0.05), *(hips + 0.05)], float)
+    return bp.Detection(box, np.array([hips, circle, hips, hips]), score)
+
+
+def test_every_person_of_the_detector_is_decoded_most_confident_first():
+    a = bp.ssd_anchors()
+    boxes = np.zeros((2254, 12))
+    logits = np.full(2254, -8.0)
+    kp_l = [[0.20, 0.50], [0.20, 0.10], [0.20, 0.30], [0.20, 0.25]]
+    kp_m = [[0.50, 0.55], [0.50, 0.40], [0.50, 0.45], [0.50, 0.44]]
+    boxes[100] = _raw_detection(a, 100, (0.20, 0.20), (0.10, 0.10), kp_l)
+    boxes[101] = _raw_detection(a, 101, (0.21, 0.21), (0.10, 0.10), kp_l)  # the same person again
+    boxes[2000] = _raw_detection(a, 2000, (0.50, 0.35), (0.06, 0.06), kp_m)
+    logits[[100, 101, 2000]] = [1.0, 0.5, 3.0]
+    people = bp.decode_people(boxes, logits, 0.5)
+    assert len(people) == 2 and people[0].score > people[1].score
+    np.testing.assert_allclose(people[0].keypoints, kp_m, atol=1e-9)
+    np.testing.assert_allclose(people[1].keypoints, kp_l, atol=1e-9)  # both of its anchors, averaged
+    best = bp.decode_best_detection(boxes, logits, 0.5)
+    assert np.array_equal(best.box, people[0].box) and np.array_equal(best.keypoints, people[0].keypoints)
+    assert bp.decode_people(boxes, logits, 0.99) == []
+
+
+def test_the_person_rule_picks_among_the_detections():
+    W, H = 400, 200  # pixels: sizes and distances are measured in pixels, not in normalised units
+    right_big = _det((0.80, 0.50), (0.80, 0.05), 0.70)  # 90 px body
+    middle = _det((0.55, 0.50), (0.55, 0.35), 0.95)  # 30 px, the most confident, nearest the centre
+    left = _det((0.10, 0.50), (0.10, 0.25), 0.60)  # 50 px
+    people = [middle, right_big, left]  # most confident first, as decode_people gives them
+    assert bp.pick_detection(people, W, H, None) == 0  # mediapipe's graph: the most confident
+    assert bp.pick_detection(people, W, H, "largest") == 1
+    assert bp.pick_detection(people, W, H, "central") == 0
+    assert [bp.pick_detection(people, W, H, k) for k in (0, 1, 2)] == [2, 0, 1]  # left to right
+    with pytest.raises(errors.PersonIndexError, match="3 people were found"):
+        bp.pick_detection(people, W, H, 3)
+    # after a loss the person nearest the tracked one's last hips, whatever the rule
+    for rule in ("largest", "central", 0):
+        assert bp.pick_detection(people, W, H, rule, last_centre=np.array([60.0, 90.0])) == 2
+    centres, sizes = bp.body_centres_sizes(people, W, H)
+    np.testing.assert_allclose(sizes, [30.0, 90.0, 50.0])
+    np.testing.assert_allclose(centres[1], [320.0, 100.0])
+
+
+def test_people_seen_in_overlapping_tiles_are_merged():
+    a = _det((0.30, 0.50), (0.30, 0.20), 0.9, box=[0.25, 0.10, 0.35, 0.20])
+    a_again = _det((0.31, 0.50), (0.31, 0.21), 0.7, box=[0.255, 0.105, 0.355, 0.205])  # the next tile
+    b = _det((0.70, 0.50), (0.70, 0.20), 0.8, box=[0.65, 0.10, 0.75, 0.20])
+    merged = bp.merge_people([a_again, b, a])
+    assert len(merged) == 2 and merged[0] is a and merged[1] is b
+    assert bp.merge_people([]) == []
+
+
+def _two_astronauts(astronaut):
+    """Two copies side by side; each astronaut's hips are left of her picture's middle, so the
+    right one is nearer the composite's centre (its mirror image: the left one)."""
+    return np.ascontiguousarray(
+        np.concatenate([astronaut, np.zeros_like(astronaut)[:, :100], astronaut], axis=1)
+    )
+
+
+def test_the_detector_takes_the_person_the_rule_asks_for(astronaut):
+    two = _two_astronauts(astronaut)
+    mirrored = np.ascontiguousarray(two[:, ::-1])
+    mid = two.shape[1] / 2
+
+    def hips_x(pose, img):
+        res = pose.process(img)
+        assert res is not None and pose.people_seen[0] == 2
+        return float(res.landmarks[[23, 24], 0].mean())
+
+    for person, img, right in ((0, two, False), (1, two, True), ("central", two, True),
+                               ("central", mirrored, False)):  # fmt: skip
+        with bp.BlazePoseOnnx(person=person) as pose:
+            assert (hips_x(pose, img) > mid) == right, person
+            assert pose.people_seen[1] == (1.0 if right else 0.0)  # where the chosen one stands
+    with bp.BlazePoseOnnx(person="central") as pose:
+        assert hips_x(pose, two) > mid  # the right one ...
+        assert pose.process(np.zeros_like(two)) is None  # ... is lost,
+        assert hips_x(pose, mirrored) > mid  # and taken up again nearest where she was, not by the rule
+    with bp.BlazePoseOnnx(person=2) as pose, pytest.raises(errors.PersonIndexError, match="2 people"):
+        pose.process(two)
 
 
 def test_the_detector_counts_people_on_the_frames_it_runs(astronaut):
@@ -272,7 +360,12 @@ def test_a_video_with_two_people_warns_which_was_tracked(astronaut, tmp_path):
     out.release()
     obs = run_frontend(path, camera_source="static")
     (w,) = [w for w in obs.warnings if w.startswith("Several people are in view on 1 of the 1 frames")]
-    assert "was tracked" in w
+    assert "was tracked" in w and "--person" in w
+    obs = run_frontend(path, camera_source="static", person=0)
+    assert np.median(obs.kp2d[obs.person_valid][:, :, 0]) < two.shape[1] / 2  # the left one
+    assert any("person 0 from the left" in w for w in obs.warnings), obs.warnings
+    with pytest.raises(errors.PersonIndexError, match="2 people were found on video frame 1"):
+        run_frontend(path, frame_range=(1, 4), camera_source="static", person=2)
 
 
 def test_one_euro_passes_still_values_and_lags_motion():

@@ -225,6 +225,25 @@ def test_foot_options_reach_the_pipeline(watch_command, tmp_path, monkeypatch):
     assert seen == [(True, False, True), (True, True, True), (False, False, True), (True, False, False)]
 
 
+def test_the_person_option_reaches_the_pipeline(watch_command, tmp_path, monkeypatch, capsys):
+    seen = []
+
+    def fake(video_path, options, progress_fn, cancel):
+        seen.append(options.person)
+        return _fake_pipeline(video_path, options, progress_fn, cancel)
+
+    monkeypatch.setattr(job_runner, "run_pipeline", fake)
+    video = write_video(tmp_path / "two.mp4", 8)
+    for k, extra in enumerate(([], ["--person", "central"], ["--person", "1"])):
+        assert watch_command(["import", video, *extra, "--out", str(tmp_path / f"{k}.blend")]) == 0
+    assert seen == ["largest", "central", "1"]  # "1": read as index 1 by ImportOptions / the front end
+    capsys.readouterr()
+    assert watch_command(["import", video, "--person", "left", "--out", str(tmp_path / "x.blend")]) == 1
+    err = capsys.readouterr().err
+    assert "[watch] error:" in err and "'largest', 'central' or a whole number" in err
+    assert len(seen) == 3 and not (tmp_path / "x.blend").exists()
+
+
 def test_progress_is_one_live_line_on_a_terminal_and_a_few_lines_in_a_log():
     import io
 

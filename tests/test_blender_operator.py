@@ -113,6 +113,16 @@ def test_video_operator_runs_synchronously_in_background_mode(tmp_path, monkeypa
     assert bpy.data.objects["dance Camera"].data.background_images[0].clip.frame_start == 1 - 5
 
 
+def test_video_operator_passes_the_person_choice(tmp_path, monkeypatch):
+    video = write_video(tmp_path / "two.mp4", 12)
+    fake = _fake_pipeline(T=12)
+    monkeypatch.setattr(job_runner, "run_pipeline", fake)
+    for kwargs in ({}, {"person_mode": "CENTRAL"}, {"person_mode": "INDEX", "person_index": 2}):
+        assert bpy.ops.import_scene.watch_video(filepath=video, **kwargs) == {"FINISHED"}
+    assert [opts.person for _, opts in fake.calls] == ["largest", "central", 2]
+    assert op_mod.person_menu(op_mod.person_option("INDEX", 3)) == ("INDEX", 3)
+
+
 def test_scene_camera_option_samples_the_camera_in_w(tmp_path, monkeypatch):
     video = write_video(tmp_path / "pan.mp4", 12)
     cam = bpy.data.objects["Camera"]

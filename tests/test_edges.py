@@ -305,6 +305,80 @@ def test_several_people_seen_by_the_detector_say_which_was_taken():
     assert "up to 3" in w and "the one on the left" in w and "was tracked" in w
 
 
+def _two_people_file(tmp_path, T, size=(96, 48), absent=0):
+    """A keypoint file with a large person at the right edge (x 80) stored first and a small one
+    near the centre (x 44, the picture's centre is 48) stored second; nobody on the first ``absent`` frames."""
+    big = person_keypoints(T, size, x0=80.0)
+    small = person_keypoints(T, size, x0=44.0)
+    small[..., 1] = 24 + (small[..., 1] - 24) * 0.5
+    kp = np.stack([big, small], 1)
+    kp[:absent] = 0.0
+    np.savez(tmp_path / "kp.npz", keypoints=kp)
+    return str(tmp_path / "kp.npz")
+
+
+@pytest.mark.parametrize(
+    "person, x, rule",
+    [
+        ("largest", 80.0, "the largest, most clearly seen"),
+        ("central", 44.0, "nearest the picture's centre"),
+        (0, 44.0, "person 0 from the left"),
+        ("1", 80.0, "person 1 from the left"),  # a digit string, as the CLI passes it
+    ],
+)
+def test_the_person_option_picks_who_is_tracked(tmp_path, person, x, rule):
+    T = 6
+    video = write_video(tmp_path / "v.mp4", T, (96, 48))
+    kp = _two_people_file(tmp_path, T)
+    obs = run_frontend(video, keypoints_file=kp, camera_source="static", person=person)
+    assert obs.person_valid.all()
+    np.testing.assert_allclose(np.median(obs.kp2d[:, :17, 0], axis=1), x)
+    (w,) = [w for w in obs.warnings if "Several people" in w]
+    assert rule in w and "--person largest, central or N" in w, w
+
+
+def test_the_person_option_reaches_the_pipeline(tmp_path):
+    from core.pipeline import observe
+
+    T = 6
+    video = write_video(tmp_path / "v.mp4", T, (96, 48))
+    kp = _two_people_file(tmp_path, T)
+    for person, x in (("largest", 80.0), (0, 44.0), ("central", 44.0)):
+        obs = observe(video, ImportOptions(camera_motion="STATIC", person=person), keypoints_file=kp)
+        np.testing.assert_allclose(np.median(obs.kp2d[:, :17, 0], axis=1), x)
+
+
+def test_a_person_index_beyond_the_people_found_is_named(tmp_path):
+    T = 8
+    video = write_video(tmp_path / "v.mp4", T, (96, 48))
+    kp = _two_people_file(tmp_path, T, absent=3)  # the first frame with anyone is video frame 3
+    with pytest.raises(errors.PersonIndexError, match="2 people were found on video frame 3") as e:
+        run_frontend(video, frame_range=(1, T), keypoints_file=kp, camera_source="static", person=2)
+    assert (e.value.index, e.value.found) == (2, 2) and "Give 0..1" in str(e.value)
+    assert isinstance(e.value, errors.InputFormatError)  # shown like any other bad option
+
+
+@pytest.mark.parametrize("person", ["left", "", "-1", -1, 1.0, True, None, "1.5", "\u0663"])
+def test_a_bad_person_option_names_the_allowed_values(tmp_path, person):
+    with pytest.raises(errors.InputFormatError, match="'largest', 'central' or a whole number >= 0"):
+        ImportOptions(person=person).validate()
+    with pytest.raises(errors.InputFormatError, match="--person"):
+        run_frontend(str(tmp_path / "not_read.mp4"), person=person)  # refused before the video is opened
+
+
+def test_good_person_options_are_read_as_rule_or_index():
+    from core.perception.person_track import parse_person
+
+    assert [parse_person(v) for v in ("largest", " Central ", 0, "3", np.int64(2))] == [
+        "largest",
+        "central",
+        0,
+        3,
+        2,
+    ]
+    assert ImportOptions().person == "largest" and ImportOptions(person="2").validate()
+
+
 def test_keypoints_far_off_the_image_are_not_a_person(tmp_path):
     T = 6
     video = write_video(tmp_path / "v.mp4", T, (64, 48))

@@ -11,6 +11,7 @@ def test_defaults_are_valid_and_estimate_everything():
     o = ImportOptions().validate()
     assert (o.frame_start, o.frame_end, o.focal_px, o.fov_deg) == (0, None, None, None)
     assert o.camera_motion == "ESTIMATE" and o.mesh == "DEFAULT" and o.foot_lock and not o.pin_feet
+    assert o.person == "largest"  # the one default: the operator and the CLI read it from here
 
 
 @pytest.mark.parametrize(
@@ -33,6 +34,8 @@ def test_defaults_are_valid_and_estimate_everything():
         ),  # fmt: skip
         ({"mesh": "CUBE"}, "mesh 'CUBE'"),
         ({"mesh": "SMPLX", "smplx_model_path": None}, "preferences"),
+        ({"person": "tallest"}, "'largest', 'central' or a whole number"),
+        ({"person": -2}, "person option (--person)"),
     ],
 )
 def test_validate_names_the_wrong_option(kwargs, words):

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.errors import Cancelled, InputFormatError, NoPersonError
+from core.errors import Cancelled, InputFormatError, NoPersonError, PersonIndexError
 from core.frames import intrinsics_matrix, project_points
 from core.geometry import rotation_angle
 from core.keypoint_layout import KEYPOINT_NAMES
@@ -70,6 +70,28 @@ def test_select_person_keeps_the_prominent_track_through_gaps():
     assert valid.tolist() == [not 10 <= t < 14 for t in range(30)]
     assert np.all(np.abs(kp[valid, 10, 0] - (100 + 2 * np.flatnonzero(valid))) < 1e-9)
     assert np.all(kp[~valid] == 0)
+
+
+def test_select_person_keeps_the_chosen_person_through_gaps():
+    frames = []
+    for t in range(20):
+        people = [_person(500, 200, 300)]  # large, on the right, always there
+        if not 8 <= t < 11:  # small, on the left, walking; missed for 3 frames
+            people.append(_person(100 + 2 * t, 200, 120))
+        frames.append(np.array(people))
+    seen = [not 8 <= t < 11 for t in range(20)]
+    walker = 100 + 2 * np.arange(20)
+    kp, valid = select_person(frames, 0)  # the leftmost on frame 0: the walker, kept after the gap
+    assert valid.tolist() == seen and np.allclose(kp[valid, 10, 0], walker[valid])
+    kp, valid = select_person(frames, "central", image_size=(400, 400))  # centre x 200: the walker
+    assert valid.tolist() == seen and np.allclose(kp[valid, 10, 0], walker[valid])
+    for person, size in ((1, (400, 400)), ("central", (1000, 400)), ("largest", None)):
+        kp, valid = select_person(frames, person, image_size=size)
+        assert valid.all() and np.allclose(kp[:, 10, 0], 500), person
+    with pytest.raises(PersonIndexError, match="2 people were found on video frame 7"):
+        select_person(frames, 2, first_frame=7)
+    with pytest.raises(InputFormatError, match="image size"):
+        select_person(frames, "central")
 
 
 def test_keypoint_files(tmp_path):

@@ -224,7 +224,7 @@ def import_video(
     """Video -> Result -> scene in the current Blender file.
 
     options: ImportOptions fields (frame_start, frame_end, focal_px, fov_deg, camera_motion,
-    gyro_csv, mesh, smplx_model_path, foot_lock, pin_feet, camera_fusion, collection_name ...).
+    gyro_csv, mesh, smplx_model_path, foot_lock, pin_feet, camera_fusion, collection_name, person ...).
     save_result: also write the Result .npz there. result: use this Result .npz instead of running
     the pipeline (the video is then only the background). out / render / export_bvh / export_fbx /
     empty_scene: as in :func:`import_result`.

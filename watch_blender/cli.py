@@ -3,6 +3,7 @@
     watch import clip.mp4 --out scene.blend [--frames A:B] [--fov 60 | --focal PX] [--camera static]
                           [--mesh default] [--render preview.png] [--result r.npz] [--save-result r.npz]
                           [--export-bvh m.bvh] [--export-fbx m.fbx] [--keypoints kp.json] [--threads N]
+                          [--person largest|central|N]
     watch import clip.mp4 --out r.npz                 # the Result only, no scene
     watch import videos/ --out out/ [--output npz]    # batch: one .blend (or .npz) per video
     watch import-result r.npz --out scene.blend [--video clip.mp4] [--render preview.png] [--export-bvh m.bvh]
@@ -118,6 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--threads", type=int, default=None, metavar="N", help="CPU threads (default: all cores)"
     )
     imp.add_argument("--model", metavar="ONNX", help="a WATCH model other than the bundled one")
+    imp.add_argument("--person", default=defaults.person, metavar="largest|central|N",
+                     help="who is tracked when several people are in view: the largest, the one nearest "
+                     "the centre, or the N-th from the left (0 = leftmost) on the first frame with anyone "
+                     f"(default: {defaults.person})")  # fmt: skip
     _scene_args(imp)
     res = sub.add_parser("import-result", help="build the scene of a Result .npz")
     res.add_argument("result", help="a WATCH Result .npz")
@@ -148,6 +153,7 @@ def _options(a) -> dict:
         "fov_deg": a.fov,
         "keypoints_file": a.keypoints,
         "model_path": a.model,
+        "person": a.person,  # checked by ImportOptions.validate (InputFormatError naming the values)
     }
     if a.threads is not None:
         opts["threads"] = a.threads

@@ -10,14 +10,18 @@ the constants of that graph (read from the mediapipe 0.10.21 wheel):
    scores sigmoid(clip(raw, +-100)) >= min_detection_confidence, weighted NMS (IoU 0.3); the
    best detection's keypoint 0 (hip centre) and 1 (a point on the body's enclosing circle) give
    a square ROI: centre at the hips, side 2 x 1.25 x their distance, rotated so the
-   hips-to-circle vector points up;
+   hips-to-circle vector points up. "Best" is mediapipe's most confident; with ``person`` set
+   (the import's person option, core.perception.person_track.choose_person), the first detection
+   takes the largest body (that distance), the one nearest the picture's centre or the k-th from
+   the left (by hip centre), and a detection after the person was lost takes the one whose hips
+   are nearest where the tracked person's were last;
 2. landmark model on that ROI warped to 256x256 (range 0..1, edge pixels replicated); pose flag
    > min_tracking_confidence, else no person; 39 landmarks (x, y, z, visibility and presence
    logits), x/y refined from the 64x64 heatmaps (9x9 window, sigmoid weights), projected back
    through the ROI; 39 world landmarks (metres, hip-centred) rotated by the ROI's rotation;
 3. video mode: the next frame's ROI comes from the two auxiliary landmarks (33, 34) the same way,
    so the detector runs only when tracking is lost (where it runs, ``people_seen`` says how many
-   people it found, :func:`count_people`, for the front end's warning); optional one-euro smoothing as mediapipe's
+   people it found and where the chosen one stands, for the front end's warning); optional one-euro smoothing as mediapipe's
    (landmarks in pixels: min_cutoff 0.05, beta 80, scaled by the body's size; world landmarks:
    0.1, 40; visibility low-pass 0.1; the auxiliary landmarks always: 0.01, 10) at mediapipe's
    simulated 30 fps timestamps.
@@ -41,6 +45,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputFormatError, ModelFileError
+from .person_track import choose_person, parse_person, share_left_of
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "assets" / "blazepose"
 MODEL_DIR_ENV = "WATCH_BLAZEPOSE_ONNX_DIR"
@@ -203,27 +208,39 @@ def _iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
 
 
-def decode_best_detection(
-    raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float
-) -> Detection | None:
-    """The best person of the detector's output, in the 224x224 letterbox's normalised frame.
+def decode_people(raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float) -> list[Detection]:
+    """Every person of the detector's output, most confident first, in the letterbox's frame.
 
     raw_boxes (2254, 12): x, y, w, h, then 4 keypoints (x, y), in input pixels relative to the
-    anchor; raw_scores (2254,) logits. Weighted NMS as mediapipe: the top detection's box and
-    keypoints become the score-weighted mean over every detection overlapping it by IoU > 0.3.
-    Only that first cluster matters (the pose graph keeps one person).
+    anchor; raw_scores (2254,) logits. Weighted NMS as mediapipe: the top remaining detection's box
+    and keypoints become the score-weighted mean over every remaining detection overlapping it by
+    IoU > 0.3, those are removed, and so on; each person keeps its top detection's score.
     """
     found = _candidates(raw_boxes, raw_scores, min_score)
     if found is None:
-        return None
+        return []
     boxes, kps, s = found
-    top = int(np.argmax(s))
-    members = _iou(boxes[top], boxes) > _NMS_IOU
-    members[top] = True
-    w = s[members]
-    box = (boxes[members] * w[:, None]).sum(0) / w.sum()
-    kp = (kps[members] * w[:, None, None]).sum(0) / w.sum()
-    return Detection(box, kp, float(s[top]))
+    left = np.argsort(-s, kind="stable")
+    people = []
+    while len(left):
+        top = left[0]
+        members = _iou(boxes[top], boxes[left]) > _NMS_IOU
+        members[0] = True
+        idx = np.sort(left[members])  # summed in the candidates' order, as before: the same bits
+        w = s[idx]
+        box = (boxes[idx] * w[:, None]).sum(0) / w.sum()
+        kp = (kps[idx] * w[:, None, None]).sum(0) / w.sum()
+        people.append(Detection(box, kp, float(s[top])))
+        left = left[~members]
+    return people
+
+
+def decode_best_detection(
+    raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float
+) -> Detection | None:
+    """The most confident person of :func:`decode_people` (the one mediapipe's pose graph keeps), or None."""
+    people = decode_people(raw_boxes, raw_scores, min_score)
+    return people[0] if people else None
 
 
 def _candidates(raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float):
@@ -245,27 +262,56 @@ def _candidates(raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float)
 
 
 def count_people(raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float) -> tuple[int, float]:
-    """How many people the detector's output holds, and where the best one stands among them.
+    """How many people the detector's output holds, and where the most confident one stands.
 
-    The candidates scoring >= min_score after non-maximum suppression (IoU > 0.3 with a better one
-    suppresses a candidate, as the weighted NMS of :func:`decode_best_detection` groups them): their
-    number (0 when none), and the share of the others whose box centre is left of the most
-    confident one (0: it is the leftmost, 1: the rightmost; 0.5 when it is alone).
+    The people of :func:`decode_people` (0 when none), and the share of the others whose hip
+    centre is left of the most confident one's (0: it is the leftmost, 1: the rightmost; 0.5 when
+    it is alone).
     """
-    found = _candidates(raw_boxes, raw_scores, min_score)
-    if found is None:
+    people = decode_people(raw_boxes, raw_scores, min_score)
+    if not people:
         return 0, 0.5
-    boxes, _, s = found
-    left = list(np.argsort(-s, kind="stable"))
-    tops = []
-    while left:
-        top = left[0]
-        tops.append(top)
-        rest = np.array(left[1:], dtype=np.int64)
-        left = [] if not len(rest) else list(rest[_iou(boxes[top], boxes[rest]) <= _NMS_IOU])
-    x = (boxes[tops, 0] + boxes[tops, 2]) / 2.0
-    n = len(tops)
-    return n, (float(np.sum(x[1:] < x[0] - 1e-9)) / (n - 1) if n > 1 else 0.5)
+    return len(people), share_left_of([d.keypoints[0, 0] for d in people], 0)
+
+
+def merge_people(people: list[Detection]) -> list[Detection]:
+    """Detections of overlapping looks (tiles) in one image frame -> one per person, most confident
+    first: a detection whose box overlaps a more confident one's by IoU > 0.3 is the same person."""
+    people = sorted(people, key=lambda d: -d.score)
+    kept: list[Detection] = []
+    for d in people:
+        if not kept or not (_iou(d.box, np.stack([k.box for k in kept])) > _NMS_IOU).any():
+            kept.append(d)
+    return kept
+
+
+def body_centres_sizes(people: list[Detection], width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Hip centres (N, 2) and body sizes (N,) in pixels of image-normalised detections: the size is the
+    hips-to-circle distance, half the side of the square the landmark model reads before its margin."""
+    kp = np.array([d.keypoints[:2] for d in people], np.float64).reshape(-1, 2, 2) * [width, height]
+    return kp[:, 0], np.hypot(*(kp[:, 1] - kp[:, 0]).T)
+
+
+def pick_detection(
+    people: list[Detection],
+    width: int,
+    height: int,
+    person: str | int | None,
+    last_centre: np.ndarray | None = None,
+) -> int:
+    """Which of the image-normalised detections (N >= 1, most confident first) to follow.
+
+    person None: the most confident (mediapipe's graph). Else, with last_centre (the tracked
+    person's hip centre in pixels, after they were lost) the one whose hips are nearest it, so the
+    same person is taken up again; without it (the first detection) choose_person's rule on hip
+    centres and body sizes (PersonIndexError when an index is beyond the people found).
+    """
+    if person is None:
+        return 0
+    centres, sizes = body_centres_sizes(people, width, height)
+    if last_centre is not None:
+        return int(np.argmin(np.hypot(*(centres - np.asarray(last_centre, np.float64)).T)))
+    return choose_person(centres, sizes, (width, height), person)
 
 
 def remove_letterbox(det: Detection, padding: tuple[float, float, float, float]) -> Detection:
@@ -456,7 +502,8 @@ class BlazePoseOnnx:
     Feed RGB uint8 frames (H, W, 3) in order to :meth:`process`. static_image_mode runs the
     detector on every frame with no smoothing; otherwise the ROI is tracked and (with
     smooth_landmarks) the landmarks are one-euro filtered. num_threads: onnxruntime's
-    intra-op threads.
+    intra-op threads. person: which person the detector takes (:func:`pick_detection`; None:
+    mediapipe's most confident).
     """
 
     def __init__(
@@ -468,6 +515,7 @@ class BlazePoseOnnx:
         min_tracking_confidence: float = 0.5,
         num_threads: int = 1,
         tiled_detection: bool = True,
+        person: str | int | None = None,
     ):
         det_path, lm_path = model_paths(model_dir)
         self._det = _session(det_path, num_threads)
@@ -482,6 +530,7 @@ class BlazePoseOnnx:
         self.min_detection_confidence = min_detection_confidence
         self.min_tracking_confidence = min_tracking_confidence
         self.tiled_detection = tiled_detection  # False: exactly mediapipe's graph (parity tests)
+        self.person = None if person is None else parse_person(person)
         self._filters = {
             "vis": LowPass(0.1),
             "lm": OneEuro(0.05, 80.0),
@@ -495,9 +544,10 @@ class BlazePoseOnnx:
     def reset(self) -> None:
         """Forget the tracked person (the next frame runs the detector)."""
         self._roi: NormRect | None = None
-        # (people, where the tracked one stands 0..1) of the detector's last run (count_people);
+        # (people, where the chosen one stands 0..1) of the detector's last run (detect);
         # set by process() on the frames where the detector ran, None on the tracked frames
         self.people_seen: tuple[int, float] | None = None
+        self._last_centre: np.ndarray | None = None  # the tracked person's hips (px) on the last frame seen
         self._timestamp_us = 0
         self._misses = 0
         for f in self._filters.values():
@@ -506,47 +556,53 @@ class BlazePoseOnnx:
     # -- the two models ----------------------------------------------------------------------------
 
     def detect(self, rgb: np.ndarray) -> Detection | None:
-        """The most confident person in the frame (image-normalised), or None.
+        """The person to follow in the frame (image-normalised, :func:`pick_detection`), or None.
 
         The whole frame first (as mediapipe does); when that finds nobody, square tiles of the
         frame (``detection_tiles``): the detector letterboxes to 224 px, so a person a quarter of a
         16:9 frame high is only 13 % of its input, too small for a model made for people near the
         camera; a tile as high as the frame shows them at their full size, a half-height tile at twice it.
+        The people of all tiles are merged (:func:`merge_people`: tiles overlap).
         """
-        det, seen = self._detect_in(rgb, None)
-        self.people_seen = seen
-        if det is not None or not self.tiled_detection:
+        people = self._detect_in(rgb, None)
+        if people or not self.tiled_detection:
             self._misses = 0
-            return det
-        self._misses += 1
-        if self._misses % _TILE_EVERY != 1:  # a video without anyone: look closer on every third frame only
+        else:
+            self._misses += 1
+            # a video without anyone: look closer on every third frame only
+            if self._misses % _TILE_EVERY == 1:
+                h, w = rgb.shape[:2]
+                people = merge_people([d for t in detection_tiles(w, h) for d in self._detect_in(rgb, t)])
+        if not people:
+            self.people_seen = (0, 0.5)
             return None
         h, w = rgb.shape[:2]
-        # tiles overlap: the people of the tile that gave the best detection (none are added up)
-        found = [r for r in (self._detect_in(rgb, t) for t in detection_tiles(w, h)) if r[0] is not None]
-        if not found:
-            return None
-        det, self.people_seen = max(found, key=lambda r: r[0].score)
-        return det
+        last = None if self.static_image_mode else self._last_centre
+        i = pick_detection(people, w, h, self.person, last)
+        self.people_seen = (len(people), share_left_of(body_centres_sizes(people, w, h)[0][:, 0], i))
+        return people[i]
 
-    def _detect_in(
-        self, rgb: np.ndarray, rect: NormRect | None
-    ) -> tuple[Detection | None, tuple[int, float]]:
-        """The best detection in rect (None: the whole frame) and count_people's (people, where)."""
+    def _detect_in(self, rgb: np.ndarray, rect: NormRect | None) -> list[Detection]:
+        """The people in rect (None: the whole frame), image-normalised, most confident first."""
         tensor, padding = crop_roi(rgb, rect, _DET_SIZE, (-1.0, 1.0), cv2.BORDER_CONSTANT)
         raw_boxes, raw_scores = self._det.run(["Identity", "Identity_1"], {"input_1": tensor})
-        det = decode_best_detection(raw_boxes[0], raw_scores[0, :, 0], self.min_detection_confidence)
-        seen = count_people(raw_boxes[0], raw_scores[0, :, 0], self.min_detection_confidence)
-        if det is None:
-            return None, seen
-        det = remove_letterbox(det, padding)
+        people = [
+            remove_letterbox(d, padding)
+            for d in decode_people(raw_boxes[0], raw_scores[0, :, 0], self.min_detection_confidence)
+        ]
         if rect is None:
-            return det, seen
+            return people
         x0, y0 = rect.x_center - rect.width / 2, rect.y_center - rect.height / 2
         scale = np.array([rect.width, rect.height])
         origin = np.array([x0, y0])
-        box = np.concatenate([origin + det.box[:2] * scale, origin + det.box[2:] * scale])
-        return Detection(box, origin + det.keypoints * scale, det.score), seen
+        return [
+            Detection(
+                np.concatenate([origin + d.box[:2] * scale, origin + d.box[2:] * scale]),
+                origin + d.keypoints * scale,
+                d.score,
+            )
+            for d in people
+        ]
 
     def landmarks_in_roi(self, rgb: np.ndarray, rect: NormRect):
         """(landmarks (39, 5) image-normalised, world (39, 3)) read in rect, or None if no pose."""
@@ -588,6 +644,7 @@ class BlazePoseOnnx:
             pose, world = self._smooth(pose, aux, world, size, w, h)
         if not self.static_image_mode:
             self._roi = self._next_roi(aux, size, w, h)
+            self._last_centre = np.array([self._roi.x_center * w, self._roi.y_center * h])
         landmarks = np.column_stack([pose[:, :3] * size, pose[:, 3:5]])
         return BlazePoseResult(landmarks, world, roi, from_detection)
 
@@ -637,7 +694,8 @@ class BlazePoseOnnxDetector:
     """Drop-in for keypoints_mediapipe.BlazePoseDetector: BGR frames in, PoseFrame (21 points) out.
 
     Same arguments and behaviour (frames wider than max_width are downscaled first; keypoints
-    come back in pixels of the original frame), on onnxruntime instead of mediapipe.
+    come back in pixels of the original frame), on onnxruntime instead of mediapipe. person: which
+    person its detector takes (BlazePoseOnnx; None: the most confident, as mediapipe).
     """
 
     def __init__(
@@ -649,6 +707,7 @@ class BlazePoseOnnxDetector:
         max_width: int = 1280,
         model_dir: str | os.PathLike | None = None,
         num_threads: int = 1,
+        person: str | int | None = None,
     ):
         self._pose = BlazePoseOnnx(
             model_dir,
@@ -657,6 +716,7 @@ class BlazePoseOnnxDetector:
             min_detection_confidence=min_detection_confidence,
             min_tracking_confidence=min_tracking_confidence,
             num_threads=num_threads,
+            person=person,
         )
         self.max_width = max_width
 

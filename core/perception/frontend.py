@@ -27,14 +27,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..cliff import box_from_keypoints
-from ..errors import InputFormatError, NoPersonError
+from ..errors import InputFormatError, NoPersonError, PersonIndexError
 from ..progress import CancelToken, ProgressFn, no_progress, scaled
 from .camera_motion import TRACK_WIDTH, CameraMotion, FeatureTracker, PairSolver
 from .camera_sources import static_camera
 from .intrinsics import resolve_focal_px
 from .keypoint_correction import correct_keypoints
 from .keypoint_files import keypoints_for_frames, load_keypoints
-from .person_track import select_person
+from .person_track import parse_person, person_index_error, select_person
 from .video import VideoInfo, iter_frames, probe_video, resolve_frame_range
 
 _QUEUE_FRAMES = 8
@@ -152,12 +152,34 @@ def _where(pos: float) -> str:
     return "on the left" if pos < 0.34 else ("on the right" if pos > 0.66 else "in the middle")
 
 
-def detector_crowd_warning(seen: list[tuple[int, float]]) -> str:
+# how to pick someone else, said by both crowd warnings: the option's names in the CLI and the UI
+PICK_ANOTHER = (
+    "To track someone else, set the Person option (--person largest, central or N: the N-th from the "
+    "left, counting from 0, on the first frame with anyone in view), trim the frame range, or give a "
+    "keypoint file with that person only."
+)
+
+
+def _chosen_by(person: str | int, detector: bool) -> str:
+    """What the person rule took, for the warnings (person as parse_person returns it)."""
+    if person == "largest":
+        return (
+            "the largest the person detector found"
+            if detector
+            else "the largest, most clearly seen, present longest"
+        )
+    if person == "central":
+        return "the one nearest the picture's centre on the first frame with anyone in view"
+    return f"person {person} from the left, counting from 0, on the first frame with anyone in view"
+
+
+def detector_crowd_warning(seen: list[tuple[int, float]], person: str | int = "largest") -> str:
     """The warning for several people seen by BlazePose's person detector.
 
     seen: (people, where the tracked one stands 0..1) for each frame the detector ran on
-    (blazepose_onnx.count_people). It runs on the first frame and on each frame after the person
+    (BlazePoseOnnx.people_seen). It runs on the first frame and on each frame after the person
     was lost; between those the landmark model follows one person and counts nobody else.
+    person: the rule that chose (parse_person's value), named in the warning.
     """
     several = [(n, pos) for n, pos in seen if n >= 2]
     if not several:
@@ -166,14 +188,19 @@ def detector_crowd_warning(seen: list[tuple[int, float]]) -> str:
     return (
         f"Several people are in view on {len(several)} of the {len(seen)} frames where the person detector "
         f"ran (up to {max(n for n, _ in several)}; it runs on the first frame and where the person was "
-        f"lost, and one person is followed in between); the one {where} (the most confidently detected) "
-        "was tracked. Trim the frame range, or give a keypoint file with that person only, to track "
-        "someone else."
+        f"lost, and one person is followed in between); the one {where} ({_chosen_by(person, True)}) "
+        f"was tracked. {PICK_ANOTHER}"
     )
 
 
-def crowd_warning(people: list[np.ndarray], kept: np.ndarray, valid: np.ndarray) -> str:
-    """A warning when several people are in view on some frames, saying which one was kept."""
+def crowd_warning(
+    people: list[np.ndarray], kept: np.ndarray, valid: np.ndarray, person: str | int = "largest"
+) -> str:
+    """A warning when several people are in view on some frames, saying which one was kept.
+
+    people: T arrays (P_t, K, 3); kept (T, K, 3) and valid (T,) as select_person returns them;
+    person: the rule that chose (parse_person's value), named in the warning.
+    """
     counts = np.array([int(((p[..., 2] > 0).any(-1)).sum()) for p in people])
     several = counts >= 2
     if not several.any():
@@ -187,8 +214,7 @@ def crowd_warning(people: list[np.ndarray], kept: np.ndarray, valid: np.ndarray)
     where = _where(float(np.median(sides)) if sides else 0.5)
     return (
         f"Several people are in view on {int(several.sum())} of {len(people)} frames (up to {counts.max()}); "
-        f"the one {where} (the largest, most clearly seen, present longest) was tracked. Trim the frame "
-        "range, or give a keypoint file with that person only, to track someone else."
+        f"the one {where} ({_chosen_by(person, False)}) was tracked. {PICK_ANOTHER}"
     )
 
 
@@ -219,6 +245,7 @@ def run_frontend(
     cancel: CancelToken | None = None,
     track_width: int = TRACK_WIDTH,
     info: VideoInfo | None = None,
+    person: str | int = "largest",
 ) -> Observations:
     """Read the video once and measure the person and the camera.
 
@@ -226,10 +253,15 @@ def run_frontend(
     core.perception.camera_sources (gyro CSV, an existing camera) covering exactly the range.
     keypoints_file: a COCO-17 .npz/.json (core.perception.keypoint_files) instead of BlazePose.
     info: the video's probe_video, when the caller has it already (the file is then probed once).
-    Raises VideoError for a bad video, InputFormatError for bad inputs, NoPersonError if no
-    person is seen in any frame, Cancelled when ``cancel`` is set.
+    person: who is tracked when several people are in view: 'largest', 'central' or the k-th from
+    the left on the first frame with anyone (person_track; with BlazePose its detector makes the
+    choice, blazepose_onnx.pick_detection).
+    Raises VideoError for a bad video, InputFormatError for bad inputs (PersonIndexError for an
+    index beyond the people found), NoPersonError if no person is seen in any frame, Cancelled
+    when ``cancel`` is set.
     """
     cancel = cancel or CancelToken()
+    person = parse_person(person)  # a bad value fails before the video is opened
     t_start = time.perf_counter()
     info = info or probe_video(video_path)
     start, stop = resolve_frame_range(info.frame_count, frame_range)
@@ -255,8 +287,11 @@ def run_frontend(
 
         def detect(index: int, frame: np.ndarray) -> None:
             if "det" not in state:
-                state["det"] = BlazePoseOnnxDetector()
-            pf = state["det"](frame)
+                state["det"] = BlazePoseOnnxDetector(person=person)
+            try:
+                pf = state["det"](frame)
+            except PersonIndexError as exc:  # the detector does not know the video's frame numbers
+                raise person_index_error(exc.index, exc.found, index) from None
             poses.append(pf)
             seen = getattr(state["det"], "people_seen", None)
             if seen is not None:  # the detector ran on this frame (the first, or after a loss)
@@ -283,8 +318,8 @@ def run_frontend(
             return box
     else:  # the person's boxes are known before reading: the camera's pairs are solved at once
         people = [drop_off_image(k, W, H) for k in keypoints_for_frames(user_kp, np.arange(start, stop))]
-        kp_all, ok_all = select_person(people)
-        crowd = crowd_warning(people, kp_all, ok_all)
+        kp_all, ok_all = select_person(people, person, (W, H), first_frame=start)
+        crowd = crowd_warning(people, kp_all, ok_all, person)
         # frames are read in order from start: row i = frame start + i
         b_all, b_ok = box_from_keypoints(kp_all)
         frame_box.update(
@@ -354,12 +389,17 @@ def run_frontend(
             f"frames {start}..{start + T - 1}. Re-encode or re-copy the video to import all of it."
         )
     if user_kp is None:
-        crowd = detector_crowd_warning(seen_by_detector)
+        crowd = detector_crowd_warning(seen_by_detector, person)
     if crowd:
         warnings.append(crowd)
     times = variable_frame_times(np.asarray(times_ms, dtype=np.float64) / 1000.0, info.fps)
     if user_kp is None:
-        kp2d, person_valid = select_person([p.kp2d[None] if p.found else np.zeros((0, 21, 3)) for p in poses])
+        # the detector chose whom to follow (person); for 'central' or an index, keep that person:
+        # the only one of the first frame with anyone, index 0; 'largest' scores the tracklets
+        kp2d, person_valid = select_person(
+            [p.kp2d[None] if p.found else np.zeros((0, 21, 3)) for p in poses],
+            "largest" if person == "largest" else 0,
+        )
         kp2d = correct_keypoints(kp2d)  # BlazePose's hips and knees -> the SMPL-X joints the model reads
     else:  # chosen before reading; the video may have ended early
         kp2d, person_valid = kp_all[:T].copy(), ok_all[:T].copy()

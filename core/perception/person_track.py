@@ -1,10 +1,17 @@
-"""Keep one person consistently: link per-frame detections into tracklets, keep the most
-prominent person.
+"""Keep one person consistently: link per-frame detections into tracklets, keep the chosen person.
 
 Rule (documented for users): detections in consecutive frames belong to the same tracklet when
-their boxes overlap (IoU >= 0.3). Each tracklet scores the sum over its frames of box size x mean
-keypoint confidence, so the person who is large, clearly seen and present longest wins. The kept
-person is the best tracklet, extended forward and backward in time by tracklets that resume
+their boxes overlap (IoU >= 0.3). The user's ``person`` option (:func:`parse_person`) picks the
+first tracklet:
+
+- ``"largest"`` (default): each tracklet scores the sum over its frames of box size x mean
+  keypoint confidence, so the person who is large, clearly seen and present longest wins;
+- ``"central"``: on the first frame where anyone is found, the person whose box centre is nearest
+  the picture's centre;
+- an index k >= 0: on that first frame, the k-th person counted from the left (0 = leftmost, by
+  box centre); fewer people there is a :class:`~core.errors.PersonIndexError`.
+
+The kept person is that tracklet, extended forward and backward in time by tracklets that resume
 where it left off (centre within 0.75 box sizes of its last/first box after a gap, size ratio
 within 1.5x). Frames where the kept person is not seen are marked invalid (conf 0).
 """
@@ -14,10 +21,76 @@ from __future__ import annotations
 import numpy as np
 
 from ..cliff import box_from_keypoints
+from ..errors import InputFormatError, PersonIndexError
 
 _LINK_IOU = 0.3
 _RESUME_DIST = 0.75
 _RESUME_SIZE = 1.5
+
+PERSON_RULES = ("largest", "central")  # or a whole number: the k-th person from the left
+
+
+def parse_person(person: str | int) -> str | int:
+    """The person option as 'largest', 'central' or an int index >= 0 (from an int or a string).
+
+    Strings are read case-insensitively ('Central', ' 2 '); anything else raises InputFormatError
+    naming the allowed values.
+    """
+    if isinstance(person, str):
+        value = person.strip().lower()
+        if value in PERSON_RULES:
+            return value
+        if value.isascii() and value.isdigit():
+            return int(value)
+    elif isinstance(person, int | np.integer) and not isinstance(person, bool) and person >= 0:
+        return int(person)
+    raise InputFormatError(
+        f"The person option (--person) must be 'largest', 'central' or a whole number >= 0 (the person "
+        f"counted from the left, 0 = leftmost, on the first frame with anyone in view), got {person!r}."
+    )
+
+
+def person_index_error(index: int, found: int, frame: int | None = None) -> PersonIndexError:
+    """The error for ``--person index`` when the first frame with anyone holds only ``found`` people."""
+    where = "the first frame where anyone is seen"
+    where = f"video frame {frame}, {where}" if frame is not None else where
+    people = "1 person was" if found == 1 else f"{found} people were"
+    return PersonIndexError(
+        f"The person option asks for person {index} (counted from 0, left to right), but {people} found on "
+        f"{where}. Give 0..{max(found - 1, 0)} (--person N), 'largest' or 'central', or start the frame "
+        "range where everyone is in view.",
+        index=index,
+        found=found,
+    )
+
+
+def choose_person(
+    centres: np.ndarray, sizes: np.ndarray, image_size: tuple[int, int], person: str | int
+) -> int:
+    """Which of N people on one frame the rule picks: centres (N, 2) px, sizes (N,) px, N >= 1.
+
+    'largest': the largest size (the first of equals); 'central': the centre nearest the
+    picture's centre (W/2, H/2); k: the k-th by centre x, left to right (equal x keep their order).
+    Raises PersonIndexError when k >= N.
+    """
+    centres = np.asarray(centres, np.float64).reshape(-1, 2)
+    sizes = np.asarray(sizes, np.float64).reshape(-1)
+    person = parse_person(person)
+    if person == "largest":
+        return int(np.argmax(sizes))
+    if person == "central":
+        mid = np.asarray(image_size, np.float64) / 2.0
+        return int(np.argmin(np.hypot(*(centres - mid).T)))
+    if person >= len(centres):
+        raise person_index_error(person, len(centres))
+    return int(np.argsort(centres[:, 0], kind="stable")[person])
+
+
+def share_left_of(xs: np.ndarray, i: int) -> float:
+    """Where person i stands among N: the share of the others whose x is left of theirs (0..1; 0.5 alone)."""
+    xs = np.asarray(xs, np.float64).reshape(-1)
+    n = len(xs)
+    return float(np.sum(xs < xs[i] - 1e-9)) / (n - 1) if n > 1 else 0.5
 
 
 def square_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -61,12 +134,22 @@ def _resumes(b_from: np.ndarray, b_to: np.ndarray) -> bool:
     return bool(np.hypot(*(b_to[:2] - b_from[:2])) <= _RESUME_DIST * size and ratio <= _RESUME_SIZE)
 
 
-def select_person(kp: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def select_person(
+    kp: list[np.ndarray],
+    person: str | int = "largest",
+    image_size: tuple[int, int] | None = None,
+    first_frame: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Choose one person per frame.
 
     kp: T arrays of shape (P_t, K, 3) (pixels + conf; P_t may be 0) -> (kp_sel (T, K, 3),
-    valid (T,) bool). Frames without the kept person have zeros.
+    valid (T,) bool). Frames without the kept person have zeros. person: the rule of the module
+    docstring ('central' needs image_size (W, H)); first_frame: the video frame of kp[0], for the
+    PersonIndexError's message.
     """
+    person = parse_person(person)
+    if person == "central" and image_size is None:
+        raise InputFormatError("select_person(person='central') needs the image size (W, H).")
     T = len(kp)
     K = next((k.shape[1] for k in kp if len(k)), 21)
     boxes, oks = [], []
@@ -88,8 +171,18 @@ def select_person(kp: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         return sum(boxes[t][d][2] * kp[t][oks[t][d]][:, 2].mean() for t, d in tr)
 
     order = sorted(range(len(tracklets)), key=lambda i: -score(tracklets[i]))
-    chosen = [tracklets[order[0]]]
-    used = {order[0]}
+    first = order[0]
+    if person != "largest":
+        # every detection of the first frame with anyone starts a tracklet: pick among those
+        t0 = min(tr[0][0] for tr in tracklets)
+        try:
+            d0 = choose_person(boxes[t0][:, :2], boxes[t0][:, 2], image_size or (0, 0), person)
+        except PersonIndexError as exc:
+            frame = None if first_frame is None else first_frame + t0
+            raise person_index_error(exc.index, exc.found, frame) from None
+        first = next(i for i, tr in enumerate(tracklets) if tr[0] == (t0, d0))
+    chosen = [tracklets[first]]
+    used = {first}
     for direction in (1, -1):
         while True:
             edge = chosen[-1] if direction == 1 else chosen[0]
