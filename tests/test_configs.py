@@ -66,6 +66,10 @@ def test_an_overlay_overrides_its_base_key_by_key(tmp_path: Path) -> None:
         "train": {"lr": 5e-4, "out_dir": "cache/train/leaf"},
     }  # fmt: skip
     assert "base" not in T.load_config(tmp_path / "shared" / "mid.toml")
+    # a starting point belongs to the run that names it, never to the overlays on it
+    (tmp_path / "start.toml").write_text('[train]\ninit_from = "a.pt"\nresume_from = "b.pt"\nlr = 1e-4\n')
+    (tmp_path / "next.toml").write_text('base = "start.toml"\n')
+    assert T.load_config(tmp_path / "next.toml") == {"train": {"lr": 1e-4}}
 
 
 def test_a_missing_base_or_a_cycle_is_an_error(tmp_path: Path) -> None:

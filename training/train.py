@@ -40,7 +40,8 @@ def load_config(path: str | Path) -> dict:
     """A TOML config. ``base = "other.toml"`` (top level, relative to this file's folder) starts it
     from another config: this file's keys override the base's, tables merged key by key, arrays and
     plain values replaced whole; a base may have its own base. A missing base or a cycle is an error.
-    The returned dict is the merged one, without ``base``."""
+    A run's starting point (``train.init_from``, ``train.resume_from``) is its own: never taken from
+    a base. The returned dict is the merged one, without ``base``."""
     return _load_config(Path(path), ())
 
 
@@ -58,7 +59,12 @@ def _load_config(path: Path, chain: tuple[Path, ...]) -> dict:
     base_path = path.parent / base
     if not base_path.is_file():
         raise FileNotFoundError(f"{path}: its base {base!r} is not a file ({base_path})")
-    return _merged(_load_config(base_path, (*chain, path)), cfg)
+    inherited = _load_config(base_path, (*chain, path))
+    train = {k: v for k, v in inherited.get("train", {}).items() if k not in _STARTING_POINTS}
+    return _merged({**inherited, "train": train} if "train" in inherited else inherited, cfg)
+
+
+_STARTING_POINTS = ("init_from", "resume_from")
 
 
 def _merged(base: dict, overlay: dict) -> dict:
