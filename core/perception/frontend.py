@@ -31,6 +31,7 @@ from ..errors import InputFormatError, NoPersonError, PersonIndexError
 from ..progress import CancelToken, ProgressFn, no_progress, scaled
 from .camera_motion import TRACK_WIDTH, CameraMotion, FeatureTracker, PairSolver
 from .camera_sources import static_camera
+from .focal_from_person import choose_focal
 from .intrinsics import resolve_focal_px
 from .keypoint_correction import correct_keypoints
 from .keypoint_files import keypoints_for_frames, load_keypoints
@@ -69,6 +70,9 @@ class Observations:
     timings: dict = field(default_factory=dict)
     times: np.ndarray | None = None  # (T,) s from the first frame, only for a variable frame rate
     warnings: list[str] = field(default_factory=list)  # core.import_warnings: what the user should know
+    # how focal_px was found: focal_from_person.FOCAL_SOURCES ("given", "camera rotation", "person",
+    # "image-size guess"); focal_guessed stays "the user gave none"
+    focal_source: str = ""
 
     def __len__(self) -> int:
         return len(self.frame_index)
@@ -440,6 +444,8 @@ def run_frontend(
         f = camera.focal_px
         progress("Camera motion", 1.0)
         cancel.check()
+    # no focal length given and the frame pairs had no answer: the person on the floor may tell
+    f, focal_source = choose_focal(f, guessed, camera, kp2d, person_valid, (W, H), info.fps)
     progress("Perception", 1.0)
     t_end = time.perf_counter()
     timings = {
@@ -470,4 +476,5 @@ def run_frontend(
         timings=timings,
         times=times,
         warnings=warnings,
+        focal_source=focal_source,
     )
