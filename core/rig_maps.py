@@ -19,6 +19,9 @@ columns of a (3, 3) are the bone's X, Y (head -> tail), Z axes):
    displacements scaled by the leg-length ratio (target hip->knee->ankle over the source's).
 5. Optional foot locking (:func:`foot_lock_offsets`): during contact spans a horizontal root offset
    pins each contact point where it was when its span began (IK-free; see docs/RETARGETING.md).
+6. The target's own IK (:func:`ik_pole_positions`): a keyed goal follows the chain's end bone and a
+   pole is put where Blender's IK solver keeps the retargeted chain as it is; the soles of a
+   constrained rig are the bones that move rigidly with its feet (:func:`rigid_followers`).
 
 Blender's pose rule is applied as for bones with inherited rotation, local location and no
 constraints; rigs whose controls sit under constraint-driven bones (a generated Rigify rig) are
@@ -288,8 +291,10 @@ def _frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.cross(x, y)], axis=-1)
 
 
-def _segment_end(joint: str, mapped: set[str]) -> str | None:
-    """The first mapped joint down this joint's chain (skipping joints the rig lacks)."""
+def segment_end(joint: str, mapped: Iterable[str]) -> str | None:
+    """The first mapped joint down this joint's chain (skipping joints the rig lacks): the knee's
+    is the ankle, the shoulder's the elbow; None at the chain's end."""
+    mapped = set(mapped)
     j = _NEXT.get(joint)
     while j is not None and j not in mapped:
         j = _NEXT.get(j)
@@ -329,7 +334,7 @@ def rest_alignment(
         if source_index[k] < 0:
             continue
         joint = JOINT_NAMES[source_index[k]]
-        end = _segment_end(joint, mapped)
+        end = segment_end(joint, mapped)
         if end is None:
             continue
         s_seg = src[JOINT_INDEX[end]] - src[JOINT_INDEX[joint]]
@@ -651,6 +656,73 @@ def detached_bones(source_index: np.ndarray, parents: np.ndarray) -> list[tuple[
         if p != m:
             out.append((k, m))
     return out
+
+
+def rigid_followers(
+    driver_pose: np.ndarray,
+    driver_rest: np.ndarray,
+    pose: np.ndarray,
+    rest: np.ndarray,
+    tol_rot: float = 1e-4,
+    tol_pos: float = 1e-4,
+) -> np.ndarray:
+    """Which driver bone each bone moves with rigidly, held as it is at rest.
+
+    driver_pose (S, D, 4, 4) and pose (S, E, 4, 4): the drivers' and the bones' evaluated pose
+    matrices in S sampled poses (armature space); driver_rest (D, 4, 4), rest (E, 4, 4) their rest
+    matrices. Bone e follows driver d when ``inv(P_d) P_e = inv(R_d) R_e`` in every sample (rotation
+    entries within tol_rot, translation within tol_pos, armature units): a point of e at rest can
+    then be carried by d's rest geometry. -> (E,) the best such driver, -1 where none is rigid.
+    """
+    Pd, Pe = np.asarray(driver_pose, np.float64), np.asarray(pose, np.float64)
+    rel = np.linalg.inv(Pd)[:, :, None] @ Pe[:, None, :]  # (S, D, E, 4, 4)
+    rel0 = np.linalg.inv(np.asarray(driver_rest, np.float64))[:, None] @ np.asarray(rest, np.float64)[None]
+    diff = np.abs(rel - rel0).max(axis=0)  # (D, E, 4, 4)
+    rot_err, pos_err = diff[..., :3, :3].max(axis=(-2, -1)), diff[..., :3, 3].max(axis=-1)
+    ok = (rot_err < tol_rot) & (pos_err < tol_pos)
+    score = np.where(ok, rot_err / tol_rot + pos_err / tol_pos, np.inf)
+    best = np.argmin(score, axis=0)
+    return np.where(ok.any(axis=0), best, -1)
+
+
+def in_front_of_ball(
+    points: np.ndarray, ankle_head: np.ndarray, toe_head: np.ndarray, margin: float
+) -> np.ndarray:
+    """(P,) bool: the points (P, 3) that lie in front of the ball of the foot, more than ``margin``
+    beyond the toe bone's head along ankle head -> toe head (all at rest, one space).
+
+    The toes carry everything there; a helper bone that moves with the ankle bone but reaches into
+    the toes (a generated Rigify rig's MCH-toe_fk) would otherwise stay flat while the toes bend.
+    """
+    axis = np.asarray(toe_head, np.float64) - np.asarray(ankle_head, np.float64)
+    axis /= np.linalg.norm(axis)
+    return (np.asarray(points, np.float64) - toe_head) @ axis > margin
+
+
+def ik_pole_positions(
+    root_heads: np.ndarray,
+    root_rot: np.ndarray,
+    goals: np.ndarray,
+    pole_angle: float,
+    distance: float,
+) -> np.ndarray:
+    """(T, 3) positions of an IK constraint's pole target at which Blender's IK keeps the chain's
+    first bone turned as given, so the solved chain is the retargeted FK one.
+
+    Blender's IK solver (intern/iksolver, ConstrainPoleVector) turns the chain about the
+    root -> goal axis until ``up = X cos(pole_angle) + Z sin(pole_angle)`` of the chain's first
+    bone and the pole, both taken square to that axis, point the same way. root_heads (T, 3) the
+    first bone's posed head, root_rot (T, 3, 3) its posed rotation (columns X, Y, Z), goals (T, 3)
+    where the chain ends; the pole is put ``distance`` off the chain's midpoint along that ``up``.
+    """
+    root = np.asarray(root_heads, np.float64)
+    R = np.asarray(root_rot, np.float64)
+    axis = np.asarray(goals, np.float64) - root
+    d = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    up = R[..., :, 0] * np.cos(pole_angle) + R[..., :, 2] * np.sin(pole_angle)
+    side = up - np.sum(up * d, axis=-1, keepdims=True) * d
+    side /= np.linalg.norm(side, axis=-1, keepdims=True)
+    return root + 0.5 * axis + distance * side
 
 
 def contact_spans(contact: np.ndarray, threshold: float = 0.5) -> np.ndarray:

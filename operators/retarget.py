@@ -101,6 +101,8 @@ class WATCH_OT_retarget(bpy.types.Operator):
             msg += f"; no bone for {', '.join(rep.unmapped_joints)}"
         if rep.floor_note.startswith("not grounded"):
             msg += f"; source floor {rep.floor_note}"
+        if rep.ik_targets:
+            msg += f"; IK goals and poles keyed: {', '.join(rep.ik_targets)}"
         self.report({"INFO"}, msg)
         for w in rep.warnings:
             self.report({"WARNING"}, f"{w.code}: {w.message}")

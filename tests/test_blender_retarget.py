@@ -35,6 +35,7 @@ LIMBS = [("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_hip", "
 END_EFFECTORS = ("left_wrist", "right_wrist", "left_ankle", "right_ankle", "head")
 DIRECTION_TOL_DEG = 0.5  # limb segments, FK rigs: the maths is exact, this is float32 storage
 POSITION_TOL = 0.12  # end effectors relative to the hips, in hip heights: proportions differ
+SOLE_TOL = 0.01  # m: the lowest sole on the ground on stance frames (as tests/test_retarget_floor.py)
 
 
 @pytest.fixture(autouse=True)
@@ -303,13 +304,16 @@ _RIGIFY_SCRIPT = textwrap.dedent(
     org = {{j: "ORG-" + b for j, b in rig_maps.BUILTIN_MAPS["rigify_metarig"].items()}}
     d, p = t._compare(src, rig, org, (1, 12, 24))
     import test_retarget_floor as tf
-    src2, stance = tf._source()
-    rep2 = retarget.retarget(src2, rig)
-    sole, _ = tf._stance_errors(src2, stance, rig, org)
+    soles = {{}}
+    for offset in (0.0, 0.2):  # a grounded source and one standing 20 cm above its floor
+        src2, stance = tf._source(offset)
+        rep2 = retarget.retarget(src2, rig)
+        sole, _ = tf._stance_errors(src2, stance, rig, org)
+        soles[offset] = dict(range=[float(sole.min()), float(sole.max())], source_floor=rep2.source_floor,
+                             floors=[rep2.target_floor, tf.lowest_sole(rig, org, 1)[1]])
     print("RESULT " + json.dumps(dict(map=rep.map_name, method=rep.method, d=d, p=p, calib=rep.calibration[1],
                                       settings=rep.rig_settings, warnings=[str(w) for w in rep.warnings],
-                                      sole=float(np.abs(sole).max()), sole_range=[float(sole.min()), float(sole.max())],
-                                      floors=[rep2.target_floor, tf.lowest_sole(rig, org, 1)[1]])), flush=True)
+                                      soles=soles)), flush=True)
     os._exit(0)  # Blender hangs at interpreter exit after rigify_generate
     """
 )
@@ -331,7 +335,10 @@ def test_generated_rigify_rig_deform_chain_follows_source(tmp_path):
     assert res["d"] < DIRECTION_TOL_DEG and res["p"] < POSITION_TOL
     assert any("IK_FK" in s for s in res["settings"])
     assert res["warnings"] == []  # every control hangs under its parent joint's control
-    # a grounded walk: the lowest sole (ORG feet, heel bone included) near the ground at stance frames.
-    # Measured 3.0 cm, not the 1 cm of the FK rigs: the FK controls' feet that the retarget stands
-    # on the ground lack Rigify's heel bone (docs/RETARGETING.md, Limits)
-    assert res["sole"] < 0.035
+    # a walk: the lowest sole of the ORG feet (heel bone included) on the ground at stance frames.
+    # The retarget stands on the bones the calibration sees move rigidly with the FK foot controls
+    # (ORG foot, toe and heel among them), so its ground is the ORG feet's
+    for offset, s in res["soles"].items():
+        assert s["floors"][0] == pytest.approx(s["floors"][1], abs=1e-4), s
+        assert s["source_floor"] == pytest.approx(float(offset), abs=1e-3)
+        assert max(abs(e) for e in s["range"]) < SOLE_TOL, s

@@ -11,6 +11,9 @@ Two bake paths:
   the depsgraph evaluated between levels, so bones that hang under constraint-driven bones (a
   generated Rigify rig's FK controls) get the rotation that the evaluated parents need.
 'AUTO' picks EVALUATED when a mapped bone or one of its ancestors has an active constraint.
+An IK constraint on a mapped bone that aims at a bone of the rig itself does not count: its goal
+is keyed to follow the bone at the chain's end and its pole where Blender's IK keeps the chain's
+turn, so the IK solves to the baked pose (the bake mutes it while it evaluates the rig).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ CONTACT_JOINTS = ("left_ankle", "left_foot", "right_ankle", "right_foot")
 METHODS = ("AUTO", "FK", "EVALUATED")
 SOLE_SIDES = (("left_ankle", "left_foot"), ("right_ankle", "right_foot"))
 DETACHED = "DETACHED_BONE"  # RetargetWarning.code: a mapped bone not under its SMPL-X parent's bone
+IK_NOT_DRIVEN = "IK_NOT_DRIVEN"  # RetargetWarning.code: an IK goal or pole that the bake cannot key
 
 
 @dataclass
@@ -70,6 +74,7 @@ class RetargetReport:
     source_floor: float = 0.0  # world Z of the source's floor (measured from its planted frames)
     target_floor: float = 0.0  # world Z of the target's ground (its feet's lowest point at rest)
     floor_note: str = ""  # how the source's floor was found
+    ik_targets: list[str] = field(default_factory=list)  # IK goal and pole bones keyed to follow the bake
 
 
 # --- reading armatures -----------------------------------------------------------------------
@@ -282,8 +287,136 @@ def choose_map(target, bone_map: str | dict | None) -> tuple[str, dict[str, str]
 # --- baking -----------------------------------------------------------------------------------
 
 
-def _has_constraints(obj, names: list[str]) -> bool:
-    return any(c.enabled and c.influence > 0 for n in names for c in obj.pose.bones[n].constraints)
+def _has_constraints(obj, names: list[str], keyed: set[tuple[str, str]] = frozenset()) -> bool:
+    """Whether a bone of names has an active constraint, other than the IK constraints in keyed
+    ((bone, constraint name): their goals are keyed, so they solve to the FK pose)."""
+    return any(
+        c.enabled and c.influence > 0 and (n, c.name) not in keyed
+        for n in names
+        for c in obj.pose.bones[n].constraints
+    )
+
+
+# --- IK constraints ---------------------------------------------------------------------------
+
+
+@dataclass
+class _IKDrive:
+    """An IK constraint on a mapped bone whose goal (and pole) bones the bake keys, so that Blender's
+    IK solves the chain into the retargeted pose instead of pulling it to where the goal rests."""
+
+    constraint: object  # the bpy IK constraint, muted while the bake evaluates the rig
+    owner: str  # the bone with the constraint (a shin)
+    goal: str  # its subtarget, keyed to move with `follow` as it sits at rest
+    follow: str  # the mapped bone at the chain's end (the foot for a shin's IK; else the owner)
+    pole: str  # its pole subtarget ('' without one, or where it cannot be keyed)
+    top: str  # the chain's first bone, which the pole turns
+    pole_angle: float
+    use_tail: bool
+
+
+def _ik_drives(target, resolved: dict[str, str]) -> tuple[list[_IKDrive], list[RetargetWarning]]:
+    """The IK constraints on mapped bones that aim at a bone of the target itself, with the bones
+    the bake keys for them; IK_NOT_DRIVEN warnings where a goal or pole cannot be keyed."""
+    joint_of = {b: j for j, b in resolved.items() if j != rig_maps.ROOT_MOTION_KEY}
+    bones = target.data.bones
+    drives, warns, taken = [], [], set()
+    for owner, joint in joint_of.items():
+        for c in target.pose.bones[owner].constraints:
+            if not (c.type == "IK" and c.enabled and c.influence > 0 and c.target == target):
+                continue
+            goal = c.subtarget
+            if goal not in bones or goal in joint_of:
+                continue  # no bone, or a mapped one: the bake already puts it where the chain ends
+            above = {owner, *(b.name for b in bones[owner].parent_recursive)}
+            chain = _ik_chain(bones[owner], c.chain_count)
+            why = _unkeyable(bones, goal, joint_of, above, chain, taken)
+            if why:
+                warns.append(RetargetWarning(IK_NOT_DRIVEN, owner, (
+                    f"The IK constraint '{c.name}' of '{owner}' aims at '{goal}', but {why}; it is not keyed, "
+                    f"so the IK may pull the chain off the motion: mute the constraint or key '{goal}'.")))  # fmt: skip
+                continue
+            pole = c.pole_subtarget if c.pole_target == target and c.pole_subtarget in bones else ""
+            why = _unkeyable(bones, pole, joint_of, above, chain, taken | {goal}) if pole else ""
+            if why:
+                warns.append(RetargetWarning(IK_NOT_DRIVEN, owner, (
+                    f"The pole '{pole}' of the IK constraint '{c.name}' of '{owner}' is not keyed ({why}): "
+                    "the chain may turn about its axis.")))  # fmt: skip
+                pole = ""
+            end = rig_maps.segment_end(joint, joint_of.values())
+            follow = resolved[end] if end is not None else owner
+            top = chain[-1]
+            drives.append(_IKDrive(c, owner, goal, follow, pole, top, float(c.pole_angle), bool(c.use_tail)))
+            taken.update(n for n in (goal, pole) if n)
+    return drives, warns
+
+
+def _unkeyable(bones, name: str, joint_of, above: set[str], chain: list[str], taken: set[str]) -> str:
+    """Why the bake cannot key bone name as an IK goal or pole ('' when it can): it is mapped,
+    carries the chain, hangs under the chain the IK moves, is keyed for another IK, or is connected."""
+    b = bones[name]
+    if name in joint_of:
+        return "it is a mapped bone"
+    if name in above:
+        return "it carries the chain itself"
+    if set(chain) & {p.name for p in b.parent_recursive}:
+        return "it hangs under the chain that the IK moves"
+    if name in taken:
+        return "another IK aims at it too"
+    if b.use_connect:
+        return f"it is connected to '{b.parent.name}', so its location cannot be keyed"
+    return ""
+
+
+def _ik_chain(bone, chain_count: int) -> list[str]:
+    """The bones an IK of chain_count bones on bone moves (0: up to the root), bone first."""
+    out = [bone.name]
+    while bone.parent is not None and (chain_count == 0 or len(out) < chain_count):
+        bone = bone.parent
+        out.append(bone.name)
+    return out
+
+
+def _drive_goal_rotations(rig, W_arm: np.ndarray, mapped: np.ndarray, drives: list[_IKDrive]) -> np.ndarray:
+    """Give each IK goal the world rotation (in W_arm, in place) of the bone it follows, held as
+    at rest: ``W_goal = W_follow R_follow^T R_goal``. -> (K,) bool: the bones whose rotation is keyed."""
+    index = {n: k for k, n in enumerate(rig.names)}
+    driven = mapped.copy()
+    for d in drives:
+        g, f = index[d.goal], index[d.follow]
+        W_arm[:, g] = W_arm[:, f] @ (rig.rest[f].T @ rig.rest[g])
+        driven[g] = True
+    return driven
+
+
+def _follow_place(rig, k: int, m: int):
+    """A placement: bone k's head goes where bone m carries the point at k's rest head."""
+    off = rig.rest[m].T @ (rig.heads[k] - rig.heads[m])
+    return lambda posed, heads: heads[:, m] + posed[:, m] @ off
+
+
+def _ik_placements(target, rig, drives: list[_IKDrive]) -> list:
+    """[(bone, placement)]: every keyed IK goal follows its bone; every keyed pole goes where
+    Blender's IK turns the chain as the FK pose has it (core.rig_maps.ik_pole_positions)."""
+    index = {n: k for k, n in enumerate(rig.names)}
+    out = [(index[d.goal], _follow_place(rig, index[d.goal], index[d.follow])) for d in drives]
+    for d in drives:
+        if d.pole:
+            out.append((index[d.pole], _pole_place(target, rig, d, index)))
+    return out
+
+
+def _pole_place(target, rig, d: _IKDrive, index: dict[str, int]):
+    top, owner, pole = index[d.top], index[d.owner], index[d.pole]
+    end = np.array([0.0, target.data.bones[d.owner].length if d.use_tail else 0.0, 0.0])
+    mid = 0.5 * (rig.heads[top] + rig.heads[owner] + rig.rest[owner] @ end)
+    distance = float(np.linalg.norm(rig.heads[pole] - mid)) or float(np.linalg.norm(rig.heads[owner] - mid))
+
+    def place(posed, heads):
+        goal = heads[:, owner] + posed[:, owner] @ end
+        return rig_maps.ik_pole_positions(heads[:, top], posed[:, top], goal, d.pole_angle, distance)
+
+    return place
 
 
 def _apply_rig_settings(target) -> dict[tuple[str, str], float]:
@@ -302,14 +435,16 @@ _CALIBRATION_POSES = 3  # random poses (besides rest) at which a constrained rig
 _CALIBRATION_ANGLE = 0.6  # radians: the largest turn of a mapped bone in a calibration pose
 
 
-def _calibrate(target, rig, mapped: np.ndarray, motion_k: int, seed: int = 0):
+def _calibrate(target, rig, mapped: np.ndarray, motion_k: int, extra=(), seed: int = 0):
     """How each mapped bone's parent moves with the mapped bones, measured on Blender's evaluation.
 
     In a constrained rig a control's parent may not follow the nearest mapped ancestor (a Rigify
     arm control hangs under a bone that copies the shoulder control). For every mapped bone k this
     finds the mapped bone m (or the motion bone, or nothing: -1) to which k's parent is rigidly
     attached, ``rot(P_parent_k) = rot(P_m) X_k``, from the rest pose and a few random poses.
-    -> (effective parent (K,), X (K,3,3), residual (K,) radians: how far from rigid the fit is).
+    -> (effective parent (K,), X (K,3,3), residual (K,) radians: how far from rigid the fit is,
+    (pose matrices of the rig's bones (S,K,4,4) and of the bones named in extra (S,E,4,4)) in the
+    sampled poses).
     """
     rng = np.random.default_rng(seed)
     K = len(rig.names)
@@ -320,7 +455,8 @@ def _calibrate(target, rig, mapped: np.ndarray, motion_k: int, seed: int = 0):
         aa = rng.normal(size=(K, 3))
         aa *= (rng.uniform(0.2, 1.0, (K, 1)) * _CALIBRATION_ANGLE) / np.linalg.norm(aa, axis=1, keepdims=True)
         poses.append(geometry.matrix_to_quat(geometry.axis_angle_to_matrix(aa)))
-    own, par = [], []
+    own, par, own4, extra4 = [], [], [], []
+    extra_pbs = [target.pose.bones[n] for n in extra]
     for q in poses:
         for k in range(K):
             _set_rotation(pbs[k], q[k] if mapped[k] else np.array([1.0, 0.0, 0.0, 0.0]))
@@ -328,6 +464,8 @@ def _calibrate(target, rig, mapped: np.ndarray, motion_k: int, seed: int = 0):
         bpy.context.view_layer.update()
         own.append([_rotation(pbs[k].matrix) for k in range(K)])
         par.append([_rotation(pbs[k].parent.matrix) if pbs[k].parent else np.eye(3) for k in range(K)])
+        own4.append([np.array(pb.matrix, dtype=np.float64) for pb in pbs])
+        extra4.append([np.array(pb.matrix, dtype=np.float64) for pb in extra_pbs] or np.zeros((0, 4, 4)))
     own, par = np.array(own), np.array(par)  # (S, K, 3, 3)
     eff = np.full(K, -1, dtype=np.int64)
     X = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
@@ -346,7 +484,35 @@ def _calibrate(target, rig, mapped: np.ndarray, motion_k: int, seed: int = 0):
         _set_rotation(pbs[k], np.array([1.0, 0.0, 0.0, 0.0]))
         pbs[k].location = (0.0, 0.0, 0.0)
     bpy.context.view_layer.update()
-    return eff, X, resid
+    return eff, X, resid, (np.array(own4), np.array(extra4))
+
+
+def _foot_region(target, rig, joint_rows) -> list[str]:
+    """The armature's bones with a head within half a leg of an ankle bone's head (at rest)."""
+    reach = 0.5 * rig_maps.leg_length(rig.heads, joint_rows)
+    ankles = [rig.heads[joint_rows[a]] for a, _ in SOLE_SIDES if a in joint_rows]
+    return [
+        b.name
+        for b in target.data.bones
+        if any(np.linalg.norm(np.array(b.head_local) - h) <= reach for h in ankles)
+    ]
+
+
+def _foot_followers(target, rig, joint_rows, own4, region: list[str], region4) -> dict[str, int]:
+    """{bone: rig row}: the bones of region that the calibration saw move rigidly with an ankle or
+    toe bone (core.rig_maps.rigid_followers), each with the bone it moves with."""
+    drivers = [joint_rows[j] for j in CONTACT_JOINTS if j in joint_rows]
+    if not drivers or not region:
+        return {}
+
+    def rest(names):
+        return np.array([np.array(target.data.bones[n].matrix_local, dtype=np.float64) for n in names])
+
+    tol = 1e-4 * rig_maps.leg_length(rig.heads, joint_rows)
+    best = rig_maps.rigid_followers(
+        own4[:, drivers], rest([rig.names[k] for k in drivers]), region4, rest(region), tol_pos=tol
+    )
+    return {n: drivers[i] for n, i in zip(region, best, strict=True) if i >= 0}
 
 
 def _set_rotation(pb, q: np.ndarray) -> None:
@@ -404,32 +570,35 @@ def _location_channel(head_arm: np.ndarray, rig, k: int, parent_pose: np.ndarray
     return (local - h) @ R
 
 
-def _fk_pose(rig, quats, motion_head_arm, motion_k, motion_parent, detached):
+def _fk_pose(rig, quats, motion_head_arm, motion_k, motion_parent, placed, passes: int = 1):
     """The target posed by the FK model: (locations (T,K,3), rotations (T,K,3,3), heads (T,K,3)).
 
-    The motion bone's head goes to motion_head_arm (T,3); each detached bone k (hung elsewhere
-    than under m, its SMPL-X parent's bone) gets the location that puts its head where m's chain
-    carries it: ``head_m + rot(P_m) R_m^T (h_k - h_m)``, so it is driven in the world.
+    The motion bone's head goes to motion_head_arm (T,3); each placed bone k gets the location
+    that puts its head at ``place(posed, heads)`` (T,3): a detached bone (hung elsewhere than under
+    m, its SMPL-X parent's bone) where m's chain carries it, ``head_m + rot(P_m) R_m^T (h_k -
+    h_m)``, so it is driven in the world; an IK goal with its foot, a pole beside its chain.
+    Placements can move each other (a goal that carries the foot it follows): ``passes`` rounds.
     """
     T, K = quats.shape[:2]
     locs = np.zeros((T, K, 3))
     locs[:, motion_k] = _location_channel(motion_head_arm, rig, motion_k, motion_parent)
     posed, heads = rig_maps.blender_fk(quats, locs, rig.rest, rig.heads, rig.parents)
-    for k, m in detached:
-        want = heads[:, m] + np.einsum(
-            "tab,b->ta", posed[:, m], rig.rest[m].T @ (rig.heads[k] - rig.heads[m])
-        )
-        p = rig.parents[k]
-        P = None
-        if p >= 0:
-            P = np.broadcast_to(np.eye(4), (T, 4, 4)).copy()
-            P[:, :3, :3], P[:, :3, 3] = posed[:, p], heads[:, p]
-        locs[:, k] = _location_channel(want, rig, k, P)
-        posed, heads = rig_maps.blender_fk(quats, locs, rig.rest, rig.heads, rig.parents)
+    for _ in range(passes):
+        before = locs.copy()
+        for k, place in placed:
+            p = rig.parents[k]
+            P = None
+            if p >= 0:
+                P = np.broadcast_to(np.eye(4), (T, 4, 4)).copy()
+                P[:, :3, :3], P[:, :3, 3] = posed[:, p], heads[:, p]
+            locs[:, k] = _location_channel(place(posed, heads), rig, k, P)
+            posed, heads = rig_maps.blender_fk(quats, locs, rig.rest, rig.heads, rig.parents)
+        if np.abs(locs - before).max(initial=0.0) < 1e-9:
+            break
     return locs, posed, heads
 
 
-def _detached_warning(target, rig, source_index, k, m) -> RetargetWarning:
+def _detached_warning(target, rig, source_index, k, m, keyed_goals: set[str]) -> RetargetWarning:
     joint, parent_joint = skeleton.JOINT_NAMES[source_index[k]], skeleton.JOINT_NAMES[source_index[m]]
     bone = target.data.bones[rig.names[k]]
     parent = bone.parent.name if bone.parent else "no parent"
@@ -438,8 +607,10 @@ def _detached_warning(target, rig, source_index, k, m) -> RetargetWarning:
         "it is driven in world space (its location keyed to follow the chain)"
     )
     ik = _ik_target(target, rig.names[m])
-    if ik:
-        msg += f"; the rig's IK target '{ik}' is not keyed"
+    if ik == bone.name:
+        msg += f"; the IK of '{rig.names[m]}' aims at it, so it reaches it there"
+    elif ik:
+        msg += f"; the rig's IK target '{ik}' is {'keyed to follow it' if ik in keyed_goals else 'not keyed'}"
     if bone.use_connect:
         msg += f", but it is connected to '{parent}' so it cannot move: disconnect it"
     return RetargetWarning(DETACHED, bone.name, msg + ".")
@@ -485,34 +656,53 @@ def _planted_frames(source, frames: np.ndarray) -> np.ndarray | None:
         return None
 
 
-def _target_sole_points(target, rig, joint_rows):
-    """The target's sole points: the heads and tails of its ankle bones and the bones under them
-    (toes, heels) near the foot, and a heel under each ankle on the ground, each attached to its
-    nearest bone in the bake; -> (points (P,3) armature space, bones (P,), ground: world Z of the
-    lowest at rest)."""
+def _foot_descendants(target, rig, joint_rows) -> dict[str, int]:
+    """{bone: row}: the ankle and toe bones and the bones under them near the foot, each with its
+    nearest bone in the bake."""
     index = {n: k for k, n in enumerate(rig.names)}
-    M = rig.matrix_world
     reach = 0.5 * rig_maps.leg_length(rig.heads, joint_rows)
-    pts, bones = [], []
+    out = {}
     for ankle, toe in SOLE_SIDES:
         if ankle not in joint_rows:
             continue
         a = target.data.bones[rig.names[joint_rows[ankle]]]
         h0 = np.array(a.head_local)
         tops = [a] + ([target.data.bones[rig.names[joint_rows[toe]]]] if toe in joint_rows else [])
-        feet = {b.name: b for top in tops for b in [top, *top.children_recursive]}
-        for b in feet.values():
-            if np.linalg.norm(np.array(b.head_local) - h0) > reach:
+        for b in (b for top in tops for b in [top, *top.children_recursive]):
+            if b.name in out or np.linalg.norm(np.array(b.head_local) - h0) > reach:
                 continue
             anc = b
             while anc.name not in index:
                 anc = anc.parent
-            for q in (b.head_local, b.tail_local):
-                pts.append(np.array(q, dtype=np.float64))
-                bones.append(index[anc.name])
+            out[b.name] = index[anc.name]
+    return out
+
+
+def _target_sole_points(target, rig, joint_rows, followers: dict[str, int] | None = None):
+    """The target's sole points: the heads and tails of the bones that make its feet, and a heel
+    under each ankle on the ground, each attached to the bone of the bake that carries it;
+    -> (points (P,3) armature space, bones (P,), ground: world Z of the lowest at rest).
+
+    followers {bone: row}: for a constrained rig, the bones near the feet that the calibration saw
+    move rigidly with the ankle and toe bones (a generated Rigify rig's ORG foot, toe and heel: the
+    FK controls alone lack the heel); None: the ankle and toe bones and the bones under them."""
+    attach = _foot_descendants(target, rig, joint_rows) if followers is None else followers
+    M = rig.matrix_world
+    pts, bones = [], []
+    for n, k in attach.items():
+        b = target.data.bones[n]
+        for q in (b.head_local, b.tail_local):
+            pts.append(np.array(q, dtype=np.float64))
+            bones.append(k)
     if not pts:
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), float(M[2, 3])
-    pts = np.array(pts)
+    pts, bones = np.array(pts), np.array(bones, dtype=np.int64)
+    margin = 1e-3 * rig_maps.leg_length(rig.heads, joint_rows)
+    for ankle, toe in SOLE_SIDES:  # what lies in front of the ball of the foot bends with the toes
+        if ankle in joint_rows and toe in joint_rows:
+            a, t = joint_rows[ankle], joint_rows[toe]
+            ahead = (bones == a) & rig_maps.in_front_of_ball(pts, rig.heads[a], rig.heads[t], margin)
+            bones[ahead] = t
     world = pts @ M[:3, :3].T + M[:3, 3]
     ground = float(world[:, 2].min())
     M_inv = np.linalg.inv(M)
@@ -524,7 +714,7 @@ def _target_sole_points(target, rig, joint_rows):
             w[2] = ground
             heels.append(w @ M_inv[:3, :3].T + M_inv[:3, 3])
             heel_bones.append(k)
-    return np.vstack([pts, heels]), np.array(bones + heel_bones, dtype=np.int64), ground
+    return np.vstack([pts, heels]), np.concatenate([bones, heel_bones]).astype(np.int64), ground
 
 
 def retarget(
@@ -570,7 +760,9 @@ def retarget(
     check()
     progress_fn("retarget", 0.1)
 
-    rig = _read_rig(target, _needed_bones(target, list(resolved.values())))
+    drives, ik_warnings = _ik_drives(target, resolved)
+    ik_bones = [n for d in drives for n in (d.goal, d.pole) if n]
+    rig = _read_rig(target, _needed_bones(target, list(resolved.values()) + ik_bones))
     source_index = rig_maps.map_indices(resolved, rig.names)
     mapped = source_index >= 0
     lacking = [j for j in resolved if j != rig_maps.ROOT_MOTION_KEY and j not in src.names]
@@ -583,6 +775,8 @@ def retarget(
     C = rig_maps.rest_alignment(rhead55, rig.heads_world, rig.parents, source_index)
     W_world = rig_maps.retarget_rotations(rot55, rest55, rig.rest_world, source_index, C)
     W_arm = rig.rot_world.T @ W_world
+    # IK goals turn with the bones they follow; `driven` = the bones whose rotation the bake keys
+    driven = _drive_goal_rotations(rig, W_arm, mapped, drives)
     check()
 
     pelvis_k = int(np.flatnonzero(source_index == skeleton.JOINT_INDEX["pelvis"])[0])
@@ -596,12 +790,10 @@ def retarget(
     scale = rig_maps.leg_length(rig.heads_world, joint_rows) / rig_maps.leg_length(
         rhead55, skeleton.JOINT_INDEX
     )
-    # the floors: the source's measured over its planted frames, the target's from its feet at rest
+    # the source's floor, measured over its planted frames (the target's comes from its feet at rest)
     source_low = _source_lowest_sole(source, rot55, heads55, rest55, rhead55)
     planted = _planted_frames(source, frames)
     g_s, floor_note = rig_maps.measure_floor(source_low, planted, snap_to=float(src.matrix_world[2, 3]))
-    sole_pts, sole_bones, g_t = _target_sole_points(target, rig, joint_rows)
-    floors = (g_s, g_t)
 
     def root_heads(lift=None):
         return rig_maps.root_locations(
@@ -613,7 +805,7 @@ def retarget(
             rig.rest_world[pelvis_k],
             rig.heads_world[pelvis_k],
             motion_bone_head=rig.heads_world[motion_k] if motion_k != pelvis_k else None,
-            floors=floors,
+            floors=(g_s, g_t),  # g_t: the target's ground, found in the bake below
             lift=lift,
         )
 
@@ -622,17 +814,22 @@ def retarget(
     def to_arm(p):
         return p @ M_inv[:3, :3].T + M_inv[:3, 3]
 
-    use_eval = method == "EVALUATED" or (method == "AUTO" and _has_constraints(target, rig.names))
+    keyed_ik = {(d.owner, d.constraint.name) for d in drives}
+    use_eval = method == "EVALUATED" or (method == "AUTO" and _has_constraints(target, rig.names, keyed_ik))
     detached = rig_maps.detached_bones(source_index, rig.parents)
     # the bake's world rotations as plain FK channels: positions of the feet, detached bones, soles
-    quats_fk, _ = rig_maps.local_quaternions(W_arm, rig.rest, rig.parents, source_index)
+    quats_fk, _ = rig_maps.local_quaternions(W_arm, rig.rest, rig.parents, np.where(driven, 1, -1))
     anim = target.animation_data
     old_action = anim.action if anim else None
     saved_pose = {pb.name: _pose_of(pb) for pb in target.pose.bones}
     writer = None
     switched: dict[tuple[str, str], float] = {}
     calibration = ("", 0.0)
+    followers = None
     try:
+        # the keyed goals make each IK solve to the FK pose, so the bake models the rig without them
+        for d in drives:
+            d.constraint.enabled = False
         switched = _apply_rig_settings(target) if use_eval else {}
         for n in rig.names:
             pb = target.pose.bones[n]
@@ -642,8 +839,11 @@ def retarget(
             anim.action = None  # the bake reads the bare pose, not the old action
         motion_parent = None
         if use_eval:
-            eff, X, resid = _calibrate(target, rig, mapped, motion_k)
-            quats = _calibrated_quaternions(target, rig, W_arm, mapped, motion_k, eff, X)
+            region = _foot_region(target, rig, joint_rows)
+            eff, X, resid, (own4, region4) = _calibrate(target, rig, driven, motion_k, region)
+            quats = _calibrated_quaternions(target, rig, W_arm, driven, motion_k, eff, X)
+            # a constrained rig's soles: the bones that move rigidly with its feet (Rigify's ORG heel)
+            followers = _foot_followers(target, rig, joint_rows, own4, region, region4)
             worst = int(np.argmax(resid))
             # a constrained rig hangs controls under helper bones that follow the right control
             detached = [(k, m) for k, m in detached if eff[k] != m]
@@ -653,15 +853,18 @@ def retarget(
                 motion_parent = np.array(pb_m.parent.matrix, dtype=np.float64)
         else:
             quats = quats_fk
+        placed = [(k, _follow_place(rig, k, m)) for k, m in detached] + _ik_placements(target, rig, drives)
+        passes = 4 if drives else 1  # a goal that carries its foot and follows it: a fixed point in 2
 
         def pose(head_world):
-            return _fk_pose(rig, quats_fk, to_arm(head_world), motion_k, motion_parent, detached)
+            return _fk_pose(rig, quats_fk, to_arm(head_world), motion_k, motion_parent, placed, passes)
 
+        sole_pts, sole_bones, g_t = _target_sole_points(target, rig, joint_rows, followers)
         head_world = root_heads()
         locs, posed, heads = pose(head_world)
         # scaled about the floors; then the target's lowest sole is stood where the source's is
         target_low = _lowest_world_z(rig, posed, heads, sole_pts, sole_bones)
-        head_world = root_heads(rig_maps.sole_lift(source_low, target_low, floors, scale))
+        head_world = root_heads(rig_maps.sole_lift(source_low, target_low, (g_s, g_t), scale))
         locs, posed, heads = pose(head_world)
         if foot_lock:
             points, cols = _contact_points(target, rig, quats, locs, heads, joint_rows, use_eval)
@@ -674,8 +877,8 @@ def retarget(
         writer = ActionWriter(
             target, action_name or f"{target.name} from {source.name}", legacy=legacy_actions
         )
-        loc_bones = {motion_k, *(k for k, _ in detached)}
-        _write_channels(writer, target, rig, mapped, quats, locs, loc_bones, frames)
+        loc_bones = {motion_k, *(k for k, _ in placed)}
+        _write_channels(writer, target, rig, driven, quats, locs, loc_bones, frames)
     except BaseException:
         if writer is not None:
             bpy.data.actions.remove(writer.action)
@@ -686,17 +889,21 @@ def retarget(
         for (n, prop), v in switched.items():
             target.pose.bones[n][prop] = v
         raise
+    finally:
+        for d in drives:
+            d.constraint.enabled = True
     for n in rig.names:  # the new action drives these; leave no stray pose behind
         pb = target.pose.bones[n]
         pb.rotation_quaternion, pb.location = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     target[MAP_PROPERTY] = json.dumps({"map": map_name, "bones": resolved}, indent=1)
-    warnings = [_detached_warning(target, rig, source_index, k, m) for k, m in detached]
+    keyed = {d.goal for d in drives}
+    warnings = [_detached_warning(target, rig, source_index, k, m, keyed) for k, m in detached] + ik_warnings
     scene.frame_set(scene.frame_current)
     progress_fn("retarget", 1.0)
     unmapped = [n for n in skeleton.JOINT_NAMES[: skeleton.NUM_BODY_JOINTS] if n not in resolved]
     return RetargetReport(writer.action, map_name, resolved, float(scale), "EVALUATED" if use_eval else "FK",
                           f0, f1, unmapped, sorted(f'{n}["{p}"]' for n, p in switched), calibration,
-                          warnings, float(g_s), float(g_t), floor_note)  # fmt: skip
+                          warnings, float(g_s), float(g_t), floor_note, ik_bones)  # fmt: skip
 
 
 def _scatter_source(src, src_rot, src_heads):
