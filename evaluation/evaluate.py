@@ -25,6 +25,7 @@ import numpy as np
 
 from core.errors import InputFormatError
 from core.geometry import resample_linear, resample_rotations, sixd_to_matrix
+from core.model.conditions import USE_LM3D
 from core.model.decoder import Decoded
 from core.model.onnx_runner import WatchRunner
 from core.model.output_layout import CONDITION_NAMES
@@ -47,6 +48,7 @@ class Row(NamedTuple):
     fuse: bool = True
     keypoints: str = "detector"
     ground: bool = True
+    use_lm3d: bool = USE_LM3D  # the detector's 3D landmarks given to the network (as core does)
 
 
 _RAW = {"smooth": False, "foot_lock": False, "hinge": False, "fuse": False}
@@ -108,6 +110,8 @@ def evaluate_sequence(
 ) -> dict[str, float]:
     """Metrics of one filmed sequence (film()'s dict) for one row (its ablation and post-processes)."""
     cond = {n: seq[n] for n in CONDITION_NAMES}
+    if not row.use_lm3d:  # as core.model.conditions gives the network the observations
+        cond["lm3d"] = np.zeros_like(cond["lm3d"])
     dec = run_model(cond, seq["valid"], runner, row.ablation, row.foot_lock, default_rest_joints(),
                     smooth=row.smooth, pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse,
                     ground=row.ground)  # fmt: skip

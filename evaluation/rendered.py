@@ -12,7 +12,9 @@ cost only the network. Rows, on the same clips in the same run:
   picture); ``no post-process``: none of them; ``no camera fusion``: no picture rows;
   ``network trajectory``: neither picture nor feet rows (the paper's decoding, stood on its
   floor); ``without grounding``: the earlier pelvis lock and camera fusion; ``feet pinned``: the
-  defaults plus the add-on's "pin feet" option (core.model.foot_lock's leg IK);
+  defaults plus the add-on's "pin feet" option (core.model.foot_lock's leg IK); ``with the
+  detector's 3D landmarks``: the defaults with BlazePose's world landmarks given to the network
+  (core.model.conditions.USE_LM3D is off);
 - w/o camera translation cue, hard decoding, static-camera assumption: core.model.predict's ablations
   (with the default post-processes);
 - ground-truth 2D keypoints: the truth's projected keypoints (conf 1 in the picture) and their boxes
@@ -60,6 +62,7 @@ ROWS: dict[str, Row] = {
     "WATCH full, network trajectory": Row("full", foot_lock=False, fuse=False),
     "WATCH full, without grounding": Row("full", ground=False),
     "WATCH full, feet pinned": Row("full", pin_feet=True),
+    "WATCH full, with the detector's 3D landmarks": Row("full", use_lm3d=True),
     "w/o camera translation cue": Row("no_cam_vel"),
     "hard decoding": Row("hard"),
     "static-camera assumption": Row("static_camera"),
@@ -94,7 +97,8 @@ def with_truth_keypoints(obs: dict[str, np.ndarray], truth: Result) -> dict[str,
 
 def predicted_result(obs: dict[str, np.ndarray], runner: WatchRunner, row: Row) -> Result:
     kwargs = predict(obs, runner, foot_lock=row.foot_lock, ablation=row.ablation, smooth=row.smooth,
-                     pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse, ground=row.ground)  # fmt: skip
+                     pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse, ground=row.ground,
+                     use_lm3d=row.use_lm3d)  # fmt: skip
     return result_from_world(**kwargs, source="benchmark")
 
 

@@ -35,10 +35,15 @@ def _observations(seq: dict[str, np.ndarray], fps: float = 30.0) -> dict:
 
 def test_at_30_fps_the_conditions_are_the_sequences_own() -> None:
     seq = synthetic_sequence(90, np.random.default_rng(0), "follow")
-    cond, valid, info = observations_to_conditions(_observations(seq))
+    cond, valid, info = observations_to_conditions(_observations(seq), use_lm3d=True)
     assert np.array_equal(valid, seq["valid"]) and info["T"] == 90
     for n in CONDITION_NAMES:
         assert np.allclose(cond[n], seq[n], atol=2e-5), n
+    # by default the detector's 3D landmarks are withheld (USE_LM3D), as a training window lacks them
+    plain, _, _ = observations_to_conditions(_observations(seq))
+    assert not plain["lm3d"].any() and seq["lm3d"][:, 63].any()
+    for n in set(CONDITION_NAMES) - {"lm3d"}:
+        assert np.array_equal(plain[n], cond[n]), n
 
 
 def test_camera_rotation_is_resampled_to_30_hz() -> None:

@@ -29,6 +29,11 @@ from ..window_spec import NET_FPS, NUM_KP
 from .decoder import Decoded
 
 _MISSING = object()
+# The detector's 3D landmarks (BlazePose's world landmarks) are not given to the network: on the
+# validation renders every world figure is as good or better without them and the network's own
+# speed is 0.65 of the truth instead of 0.60 (docs/MODEL_CARD.md, "The velocity bias"). The network
+# was trained with them missing in about half the windows, so it reads their absence as it should.
+USE_LM3D = False
 
 
 def get_field(obs: Any, *names: str, default: Any = _MISSING) -> Any:
@@ -94,8 +99,13 @@ def resample_masked(
     return out, np.where(both, True, ok[near])
 
 
-def observations_to_conditions(obs: Any) -> tuple[dict[str, np.ndarray], np.ndarray, dict[str, Any]]:
+def observations_to_conditions(
+    obs: Any, use_lm3d: bool = USE_LM3D
+) -> tuple[dict[str, np.ndarray], np.ndarray, dict[str, Any]]:
     """-> (conditions {name: (N, ...)} float32 at 30 Hz, valid (N,) bool, info).
+
+    use_lm3d: give the network the detector's 3D landmarks (``USE_LM3D``: not by default); without
+    them the lm3d condition is all zeros, its validity 0, as in training windows that lack them.
 
     info: fps, T (native frames), times (N,), frame_times (T,) s or None (constant rate), focal_px,
     image_size, box (N, 3) pixels.
@@ -117,6 +127,8 @@ def observations_to_conditions(obs: Any) -> tuple[dict[str, np.ndarray], np.ndar
     lm_ok = (
         np.asarray(get_field(obs, "lm3d_valid", default=np.zeros(T, bool)), dtype=bool).reshape(T) & person
     )
+    if not use_lm3d:
+        lm_ok = np.zeros(T, bool)
     # the camera's cues sit on obs.camera (a perception CameraMotion) or on obs itself (a flat dict)
     cam = get_field(obs, "camera", default=None)
     cam = obs if cam is None else cam

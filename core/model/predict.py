@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..progress import CancelToken, ProgressFn, no_progress, scaled
-from .conditions import decoded_to_native, get_field, observations_to_conditions
+from .conditions import USE_LM3D, decoded_to_native, get_field, observations_to_conditions
 from .decoder import Decoded, decode
 from .onnx_runner import WatchRunner
 from .smoothing import smooth_outputs
@@ -106,6 +106,7 @@ def predict(
     hinge: bool = True,
     fuse: bool = True,
     ground: bool = True,
+    use_lm3d: bool = USE_LM3D,
 ) -> dict[str, Any]:
     """Observations (see core.model.conditions) -> keyword arguments of result_from_world (no source).
 
@@ -114,12 +115,13 @@ def predict(
     way) foot_lock and fuse are rows of one ground-contact solve and the world is stood on the
     floor found from the feet (core.model.grounding, docs/GROUNDING.md); without it they are the
     earlier pelvis lock and camera fusion (kept for the comparison rows). pin_feet (with
-    foot_lock) also bends the legs so that planted feet stay still.
+    foot_lock) also bends the legs so that planted feet stay still. use_lm3d: give the network the
+    detector's 3D landmarks (core.model.conditions.USE_LM3D: not by default).
     """
     from ..default_body import default_rest_joints
 
     progress("model", 0.0)
-    cond, valid, info = observations_to_conditions(obs)
+    cond, valid, info = observations_to_conditions(obs, use_lm3d)
     rest = default_rest_joints()
     dec = run_model(cond, valid, runner, ablation, foot_lock, rest[:22], scaled(progress, 0.0, 0.9), cancel,
                     smooth=smooth, pin_feet=pin_feet, hinge=hinge, fuse=fuse,
