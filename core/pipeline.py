@@ -87,13 +87,13 @@ def observe(
         options.frame_end if options.frame_end is not None else info.frame_count,
     )
     start, stop = resolve_frame_range(info.frame_count, frame_range)
-    user_focal = focal_from_options(options, info.width, info.height)
-    focal, _ = resolve_focal_px(user_focal, info.width, info.height)
-    source = camera_source_from_options(options, stop - start, info.fps, focal, start)
+    # the focal length is decided here once: the camera sources and the front end take it as given
+    focal = resolve_focal_px(focal_from_options(options, info.width, info.height), info.width, info.height)
+    source = camera_source_from_options(options, stop - start, info.fps, focal[0], start)
     return run_frontend(
         video_path,
         frame_range=(start, stop),
-        focal_px=user_focal,
+        focal=focal,
         camera_source=source,
         keypoints_file=keypoints_file,
         progress=progress,

@@ -250,6 +250,7 @@ def run_frontend(
     track_width: int = TRACK_WIDTH,
     info: VideoInfo | None = None,
     person: str | int = "largest",
+    focal: tuple[float, bool] | None = None,
 ) -> Observations:
     """Read the video once and measure the person and the camera.
 
@@ -257,6 +258,8 @@ def run_frontend(
     core.perception.camera_sources (gyro CSV, an existing camera) covering exactly the range.
     keypoints_file: a COCO-17 .npz/.json (core.perception.keypoint_files) instead of BlazePose.
     info: the video's probe_video, when the caller has it already (the file is then probed once).
+    focal: (focal length px, whether it is the image-size guess) when the caller has resolved it
+    already (core.pipeline.observe, from the user's options); else resolved here from focal_px.
     person: who is tracked when several people are in view: 'largest', 'central' or the k-th from
     the left on the first frame with anyone (person_track; with BlazePose its detector makes the
     choice, blazepose_onnx.pick_detection).
@@ -270,7 +273,7 @@ def run_frontend(
     info = info or probe_video(video_path)
     start, stop = resolve_frame_range(info.frame_count, frame_range)
     W, H = info.width, info.height
-    f, guessed = resolve_focal_px(focal_px, W, H)
+    f, guessed = focal if focal is not None else resolve_focal_px(focal_px, W, H)
     if not (isinstance(camera_source, CameraMotion) or camera_source in ("estimate", "static")):
         raise InputFormatError(
             f"camera_source must be 'estimate', 'static' or a CameraMotion, got {camera_source!r}."
