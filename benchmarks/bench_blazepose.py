@@ -26,10 +26,10 @@ def render_frames(width: int, height: int, n: int) -> np.ndarray:
     import bpy
     from mathutils import Matrix
 
-    from core.frames import camera_w_to_blender, points_w_to_b
     from training.render.bodies import walking_body
     from training.render.camera_paths import smooth_path
     from training.render.scene import BodySpec, RoomSpec, build_scene
+    from watch_blender.core.frames import camera_w_to_blender, points_w_to_b
 
     body = walking_body(n, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     R, c = smooth_path(n, pan_deg_s=6, start_deg=(0, -8, 0), shake_deg=0.3, seed=1)
@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> None:
 
     import mediapipe as mp
 
-    from core.perception.blazepose_onnx import MODEL_DIR, BlazePoseOnnx
+    from watch_blender.core.perception.blazepose_onnx import MODEL_DIR, BlazePoseOnnx
 
     model_dir = Path(args.models) if args.models else MODEL_DIR
     if not (model_dir / "pose_detection.onnx").is_file():

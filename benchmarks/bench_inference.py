@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_inference.py [--model M.onnx] [--frames 20000] [--threads 2]
 
-Without --model it uses the bundled core/assets/watch_small.onnx, or, when there is none, exports
+Without --model it uses the bundled watch_blender/core/assets/watch_small.onnx, or, when there is none, exports
 an untrained network of the cpu_small architecture to a temporary folder (speed does not depend on
 the weights). Prints frames/s of the windowed network run, of the decoder, and of both.
 """
@@ -19,12 +19,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from core.model.decoder import decode  # noqa: E402
-from core.model.model_file import DEFAULT_MODEL  # noqa: E402
-from core.model.onnx_runner import WatchRunner  # noqa: E402
-from core.model.output_layout import CONDITION_NAMES  # noqa: E402
-from core.model.trajectory_fusion import fuse_trajectories  # noqa: E402
-from core.window_spec import CONDITIONS  # noqa: E402
+from watch_blender.core.model.decoder import decode  # noqa: E402
+from watch_blender.core.model.model_file import DEFAULT_MODEL  # noqa: E402
+from watch_blender.core.model.onnx_runner import WatchRunner  # noqa: E402
+from watch_blender.core.model.output_layout import CONDITION_NAMES  # noqa: E402
+from watch_blender.core.model.trajectory_fusion import fuse_trajectories  # noqa: E402
+from watch_blender.core.window_spec import CONDITIONS  # noqa: E402
 
 
 def _model(path: str | None) -> tuple[Path, str]:

@@ -49,8 +49,8 @@ def write_inputs(folder: str, frames: int, size: int) -> tuple[str, str]:
     out.release()
     os.replace(video + ".tmp.mp4", video)
 
-    from core.frames import intrinsics_matrix, project_points
     from training.render.bodies import walking_body
+    from watch_blender.core.frames import intrinsics_matrix, project_points
 
     period = 120
     body = walking_body(period, position=(0.0, 1.0, 6.0), cycles=1)
@@ -65,7 +65,7 @@ def write_inputs(folder: str, frames: int, size: int) -> tuple[str, str]:
 def model_path(cache: str, given: str | None) -> str | None:
     if given:
         return given
-    from core.model.model_file import DEFAULT_MODEL
+    from watch_blender.core.model.model_file import DEFAULT_MODEL
 
     if DEFAULT_MODEL.is_file():
         return None
@@ -105,8 +105,8 @@ def child(video: str, kp: str, warm_video: str, warm_kp: str, model: str | None,
     """Runs in a fresh process: warm up, then the measured import. Returns MB figures."""
     import bpy
 
-    from core.import_options import ImportOptions
-    from watch_blender import api, scene_build
+    from watch_blender.addon import api, scene_build
+    from watch_blender.core.import_options import ImportOptions
 
     bpy.ops.wm.read_homefile(use_empty=True)
     out = {"imports_peak_mb": _peak_mb()}

@@ -50,11 +50,11 @@ def _fps(n: int, seconds: float) -> float:
 
 
 def bench(path: str) -> dict:
-    from core.geometry import rotation_angle
-    from core.perception.blazepose_onnx import BlazePoseOnnxDetector
-    from core.perception.camera_motion import FeatureTracker, PairSolver
-    from core.perception.frontend import run_frontend
-    from core.perception.video import iter_frames, probe_video
+    from watch_blender.core.geometry import rotation_angle
+    from watch_blender.core.perception.blazepose_onnx import BlazePoseOnnxDetector
+    from watch_blender.core.perception.camera_motion import FeatureTracker, PairSolver
+    from watch_blender.core.perception.frontend import run_frontend
+    from watch_blender.core.perception.video import iter_frames, probe_video
 
     info = probe_video(path)
     gt = np.load(path + ".gt.npz")

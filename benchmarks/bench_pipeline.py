@@ -25,9 +25,9 @@ DEFAULTS = [
 
 
 def main() -> int:
-    from core.import_options import ImportOptions
-    from core.perception.video import probe_video
-    from core.pipeline import run_pipeline
+    from watch_blender.core.import_options import ImportOptions
+    from watch_blender.core.perception.video import probe_video
+    from watch_blender.core.pipeline import run_pipeline
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("videos", nargs="*", default=[v for v in DEFAULTS if os.path.isfile(v)])

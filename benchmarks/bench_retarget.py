@@ -1,4 +1,4 @@
-"""Seconds to retarget a long WATCH motion onto real rigs (watch_blender.retarget).
+"""Seconds to retarget a long WATCH motion onto real rigs (watch_blender.addon.retarget).
 
     .venv/bin/python benchmarks/bench_retarget.py [--frames 10000] [--foot-lock] [--rigify-generated]
 
@@ -33,7 +33,7 @@ def main() -> None:
     from known_motion import known_result
     from test_blender_retarget import write_cmu_bvh
 
-    from watch_blender import retarget, scene_build
+    from watch_blender.addon import retarget, scene_build
 
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     t = time.perf_counter()

@@ -26,7 +26,7 @@ def main() -> None:
     import bpy
     from known_motion import known_result
 
-    from watch_blender import api, scene_build
+    from watch_blender.addon import api, scene_build
 
     t = time.perf_counter()
     res = known_result(T=a.frames, seed=0)

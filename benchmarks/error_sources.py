@@ -28,14 +28,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from core.keypoint_layout import MIRROR, depth_mirrored  # noqa: E402
-from core.model.onnx_runner import WatchRunner  # noqa: E402
-from core.result import Result, load_result  # noqa: E402
-from core.skeleton import forward_kinematics  # noqa: E402
 from evaluation import rendered  # noqa: E402
 from evaluation.evaluate import net_rate_step, score_results  # noqa: E402
 from training.metrics import w_mpjpe  # noqa: E402
 from training.synthetic import default_rest_joints  # noqa: E402
+from watch_blender.core.keypoint_layout import MIRROR, depth_mirrored  # noqa: E402
+from watch_blender.core.model.onnx_runner import WatchRunner  # noqa: E402
+from watch_blender.core.result import Result, load_result  # noqa: E402
+from watch_blender.core.skeleton import forward_kinematics  # noqa: E402
 
 SIDE_GROUPS = (np.arange(5, 11), np.arange(11, 21))  # arms, legs
 

@@ -25,9 +25,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from core.perception import focal_from_person as fp  # noqa: E402
-from core.perception.intrinsics import default_focal_px  # noqa: E402
-from core.result import load_result  # noqa: E402
+from watch_blender.core.perception import focal_from_person as fp  # noqa: E402
+from watch_blender.core.perception.intrinsics import default_focal_px  # noqa: E402
+from watch_blender.core.result import load_result  # noqa: E402
 
 
 def clip_row(folder: str, name: str, run_all: bool) -> dict | None:

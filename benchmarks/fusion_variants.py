@@ -19,9 +19,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import core.model.trajectory_fusion as fusion  # noqa: E402
-from core.model.onnx_runner import WatchRunner  # noqa: E402
+import watch_blender.core.model.trajectory_fusion as fusion  # noqa: E402
 from evaluation import rendered  # noqa: E402
+from watch_blender.core.model.onnx_runner import WatchRunner  # noqa: E402
 
 # (label, {module constant: value}); None: the fusion off
 VARIANTS: list[tuple[str, dict | None]] = [

@@ -21,12 +21,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import core.model.floor as floor  # noqa: E402
-import core.model.ground_solve as solve  # noqa: E402
-import core.model.trajectory_fusion as fusion  # noqa: E402
-from core.default_body import default_rest_joints  # noqa: E402
-from core.model.onnx_runner import WatchRunner  # noqa: E402
+import watch_blender.core.model.floor as floor  # noqa: E402
+import watch_blender.core.model.ground_solve as solve  # noqa: E402
+import watch_blender.core.model.trajectory_fusion as fusion  # noqa: E402
 from evaluation import plausibility, rendered  # noqa: E402
+from watch_blender.core.default_body import default_rest_joints  # noqa: E402
+from watch_blender.core.model.onnx_runner import WatchRunner  # noqa: E402
 
 # (label, {(module, constant): value}); None: without the grounding
 VARIANTS: list[tuple[str, dict | None]] = [

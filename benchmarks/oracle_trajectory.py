@@ -21,13 +21,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from core.default_body import default_rest_joints  # noqa: E402
-from core.heading import heading_of, integrate_velocity  # noqa: E402
-from core.model.onnx_runner import WatchRunner  # noqa: E402
-from core.model.output_layout import CONDITION_NAMES  # noqa: E402
-from core.model.predict import run_model  # noqa: E402
 from evaluation.evaluate import clip_motion, film_simulated, predicted_joints  # noqa: E402
 from training.metrics import sequence_metrics  # noqa: E402
+from watch_blender.core.default_body import default_rest_joints  # noqa: E402
+from watch_blender.core.heading import heading_of, integrate_velocity  # noqa: E402
+from watch_blender.core.model.onnx_runner import WatchRunner  # noqa: E402
+from watch_blender.core.model.output_layout import CONDITION_NAMES  # noqa: E402
+from watch_blender.core.model.predict import run_model  # noqa: E402
 
 ROWS = ("nothing", "R_hw", "heading of R_hw", "speed of v_h", "v_h", "pelvis trajectory")
 

@@ -45,15 +45,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from core.heading import local_velocity  # noqa: E402
-from core.model.conditions import observations_to_conditions  # noqa: E402
-from core.model.decoder import decode  # noqa: E402
-from core.model.onnx_runner import WatchRunner  # noqa: E402
-from core.model.output_layout import CONDITION_NAMES, split_outputs  # noqa: E402
-from core.model.predict import apply_ablation  # noqa: E402
-from core.model.smoothing import SMOOTH_SIGMA, gaussian_smooth, smooth_outputs  # noqa: E402
-from core.result import load_result  # noqa: E402
-from core.window_spec import NET_FPS  # noqa: E402
+from watch_blender.core.heading import local_velocity  # noqa: E402
+from watch_blender.core.model.conditions import observations_to_conditions  # noqa: E402
+from watch_blender.core.model.decoder import decode  # noqa: E402
+from watch_blender.core.model.onnx_runner import WatchRunner  # noqa: E402
+from watch_blender.core.model.output_layout import CONDITION_NAMES, split_outputs  # noqa: E402
+from watch_blender.core.model.predict import apply_ablation  # noqa: E402
+from watch_blender.core.model.smoothing import SMOOTH_SIGMA, gaussian_smooth, smooth_outputs  # noqa: E402
+from watch_blender.core.result import load_result  # noqa: E402
+from watch_blender.core.window_spec import NET_FPS  # noqa: E402
 
 WIN = int(NET_FPS)  # frames per 1 s window
 MOVING_M = 0.2  # m in 1 s: windows where the truth moves more count in the median ratio

@@ -1,6 +1,6 @@
 """Evaluate a WATCH model on held-out motion through simulated camera protocols, or a Result file.
 
-    python -m evaluation.evaluate --model core/assets/watch_small.onnx --cache cache/motion --split val
+    python -m evaluation.evaluate --model watch_blender/core/assets/watch_small.onnx --cache cache/motion --split val
     (--split test: the benchmark's subjects, for the once-per-model report; val for every choice)
     python -m evaluation.evaluate --model M.onnx --synthetic 4          # procedural walks, no data
     python -m evaluation.evaluate --result pred.npz --gt truth.npz
@@ -23,17 +23,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from core.errors import InputFormatError
-from core.geometry import resample_linear, resample_rotations, sixd_to_matrix
-from core.model.conditions import USE_LM3D
-from core.model.decoder import Decoded
-from core.model.onnx_runner import WatchRunner
-from core.model.output_layout import CONDITION_NAMES
-from core.model.predict import run_model
-from core.skeleton import forward_kinematics
-from core.window_spec import NET_FPS
 from training.metrics import contact_precision_recall, net_rate_step, sequence_metrics
 from training.synthetic import PROTOCOLS, default_rest_joints, film, procedural_motion
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.geometry import resample_linear, resample_rotations, sixd_to_matrix
+from watch_blender.core.model.conditions import USE_LM3D
+from watch_blender.core.model.decoder import Decoded
+from watch_blender.core.model.onnx_runner import WatchRunner
+from watch_blender.core.model.output_layout import CONDITION_NAMES
+from watch_blender.core.model.predict import run_model
+from watch_blender.core.skeleton import forward_kinematics
+from watch_blender.core.window_spec import NET_FPS
 
 
 class Row(NamedTuple):
@@ -212,7 +212,7 @@ def score_results(pred: Any, gt: Any) -> dict[str, float]:
 
 def evaluate_result_files(pred_path: str, gt_path: str) -> dict[str, float]:
     """Metrics of a predicted Result file against a ground-truth Result file (same frames)."""
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     return score_results(load_result(pred_path), load_result(gt_path))
 

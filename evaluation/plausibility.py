@@ -37,16 +37,16 @@ from typing import Any
 
 import numpy as np
 
-from core.frames import intrinsics_matrix, project_points
-from core.heading import decompose_heading
-from core.import_options import ImportOptions
-from core.keypoint_layout import keypoints_3d
-from core.model.floor import footprint_spread
-from core.model.smoothing import gaussian_smooth
-from core.result import Result, load_result, result_from_world
-from core.skeleton import forward_kinematics
-from core.soles import sole_points
 from training.observation_cache import cached_observations
+from watch_blender.core.frames import intrinsics_matrix, project_points
+from watch_blender.core.heading import decompose_heading
+from watch_blender.core.import_options import ImportOptions
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.model.floor import footprint_spread
+from watch_blender.core.model.smoothing import gaussian_smooth
+from watch_blender.core.result import Result, load_result, result_from_world
+from watch_blender.core.skeleton import forward_kinematics
+from watch_blender.core.soles import sole_points
 
 STANCE_BAND = 0.05  # m above the floor track
 TRACK_SECONDS = 1.0
@@ -222,7 +222,7 @@ def result_from_observations(
     obs: dict[str, np.ndarray], runner: Any, row: dict[str, bool], name: str
 ) -> Result:
     """The product's model stage on cached observations with one row's switches -> Result."""
-    from core.model.predict import predict
+    from watch_blender.core.model.predict import predict
 
     return result_from_world(**predict(obs, runner, **row), source=name)
 
@@ -231,7 +231,7 @@ def score_videos(
     folder: str, cache: str, rows: list[str], rest_joints: np.ndarray, log=print
 ) -> dict[str, dict[str, dict[str, float]]]:
     """{row: {clip: figures}} for every video in ``folder`` (front end cached under ``cache``)."""
-    from core.model.onnx_runner import WatchRunner
+    from watch_blender.core.model.onnx_runner import WatchRunner
 
     runner = WatchRunner()
     videos = sorted(f for f in os.listdir(folder) if f.lower().endswith(VIDEO_EXTENSIONS))
@@ -258,7 +258,7 @@ def clip_cameras(folder: str) -> dict[str, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from core.default_body import default_rest_joints
+    from watch_blender.core.default_body import default_rest_joints
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     src = ap.add_mutually_exclusive_group(required=True)

@@ -38,16 +38,16 @@ from typing import Any
 
 import numpy as np
 
-from core.cliff import box_from_keypoints
-from core.errors import InputFormatError
-from core.keypoint_layout import KEYPOINT_NAMES, hip_centred, keypoints_3d
-from core.model.onnx_runner import WatchRunner
-from core.model.predict import predict
-from core.result import Result, load_result, result_from_world
-from core.window_spec import WINDOW
 from training.observation_cache import observe_clip
 from training.render.benchmark import load_index
 from training.synthetic import default_rest_joints
+from watch_blender.core.cliff import box_from_keypoints
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.keypoint_layout import KEYPOINT_NAMES, hip_centred, keypoints_3d
+from watch_blender.core.model.onnx_runner import WatchRunner
+from watch_blender.core.model.predict import predict
+from watch_blender.core.result import Result, load_result, result_from_world
+from watch_blender.core.window_spec import WINDOW
 
 from .evaluate import COLUMNS, Row, _nanmean, evaluate_sequence, score_results
 
@@ -156,7 +156,7 @@ def detector_residuals(obs: dict[str, np.ndarray], truth: Result) -> dict[str, n
     error left against the truth moved that much less (``kp_noise_over_box``); and
     the 3D landmarks' residuals (:func:`lm3d_residuals`).
     """
-    from core.geometry import rotation_angle
+    from watch_blender.core.geometry import rotation_angle
 
     kp, gt = np.asarray(obs["kp2d"], float), np.asarray(truth.kp2d, float)
     size = np.maximum(np.asarray(obs["box"], float)[:, 2], 1.0)
@@ -358,7 +358,7 @@ def shrunk_truth(g: np.ndarray, slope: np.ndarray, ok: np.ndarray) -> np.ndarray
 def truth_landmarks(truth: Result) -> np.ndarray:
     """The truth's 21 keypoints in 3D relative to the hips' midpoint, in C: (T, 21, 3) metres, the
     frame of the front end's 3D landmarks (lm3d)."""
-    from core.skeleton import forward_kinematics
+    from watch_blender.core.skeleton import forward_kinematics
 
     scale = float(truth.body_scale)
     grot, pos = forward_kinematics(
@@ -377,8 +377,8 @@ def lm3d_residuals(lm3d: np.ndarray, ok: np.ndarray, truth: Result) -> dict[str,
     after the fit (m, (21,)) and its autocorrelation 5 frames apart; how far the landmarks move
     per unit of true motion (:func:`articulation_slope`, (21,)) and the per-keypoint RMS residual
     left against the truth moved that much less (``lm3d_noise_rms``, m, (21,))."""
-    from core.geometry import matrix_to_axis_angle
     from training.metrics import umeyama
+    from watch_blender.core.geometry import matrix_to_axis_angle
 
     ok = np.asarray(ok, bool)
     if ok.sum() < 10:

@@ -1,4 +1,4 @@
-"""Build core/assets/default_body.npz from the CC0 MakeHuman hm08 mesh, rig and weights.
+"""Build watch_blender/core/assets/default_body.npz from the CC0 MakeHuman hm08 mesh, rig and weights.
 
     .venv/bin/python scripts/build_default_body.py [--makehuman DIR] [--out FILE]
 
@@ -27,14 +27,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from core.keypoint_layout import KEYPOINT_NAMES, KEYPOINT_PARENT  # noqa: E402
-from core.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS  # noqa: E402
+from watch_blender.core.keypoint_layout import KEYPOINT_NAMES, KEYPOINT_PARENT  # noqa: E402
+from watch_blender.core.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS  # noqa: E402
 
 HEIGHT = 1.70  # metres, soles to the top of the head
 BODY_VERTICES = 13380  # the `body` vertex group is 0..13379
 TOP_K = 4
 DEFAULT_MAKEHUMAN = REPO.parent / "shared" / "data" / "makehuman"
-DEFAULT_OUT = REPO / "core" / "assets" / "default_body.npz"
+DEFAULT_OUT = REPO / "watch_blender" / "core" / "assets" / "default_body.npz"
 _FINGER_OF_SMPLX = {"thumb": 1, "index": 2, "middle": 3, "ring": 4, "pinky": 5}  # MakeHuman finger number
 
 # SMPL-X joint -> MakeHuman bone whose head is that joint (or a tuple: mean of several heads).

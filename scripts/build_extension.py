@@ -2,19 +2,20 @@
 
     python scripts/build_extension.py --platform linux-x64|windows-x64|macos-arm64|macos-x64|all --out dist/
 
-For each platform: copy the add-on's run-time files into build/extension/<platform>/ (the root
-__init__.py and SHIPPED_PACKAGES: watch_blender/, operators/, core/ with core/assets: the
-default body, the BlazePose ONNX models and the WATCH model when present), download the wheels
-Blender does not bundle for that platform and for each Python that Blender versions use (3.11:
-Blender 4.2-5.0; 3.13: Blender 5.1+) into cache/wheels/, write the platform's
-blender_manifest.toml (``platforms``, ``wheels``), validate it and build
-dist/watch_blender-<version>-<platform>.zip with Blender's own extension tool (bundled in bpy).
-Blender installs only the wheels that match its platform and Python, so one zip serves 4.2-5.x.
+For each platform: copy the add-on's run-time files into build/extension/<platform>/ (the contents
+of watch_blender/, the extension root: its __init__.py, __main__.py and SHIPPED_PACKAGES core/,
+addon/, operators/, with core/assets: the default body, the BlazePose ONNX models and the WATCH
+model when present), download the wheels Blender does not bundle for that platform and for each
+Python that Blender versions use (3.11: Blender 4.2-5.0; 3.13: Blender 5.1+) into cache/wheels/,
+write the platform's blender_manifest.toml (watch_blender/blender_manifest.toml plus
+``platforms``, ``wheels``), validate it and build dist/watch_blender-<version>-<platform>.zip with
+Blender's own extension tool (bundled in bpy). Blender installs only the wheels that match its
+platform and Python, so one zip serves 4.2-5.x.
 
 numpy is bundled with Blender and mediapipe is not shipped: the keypoint stage runs the BlazePose
-ONNX models on onnxruntime (core/perception/blazepose_onnx.py). Downloads go through pip and the
-configured index; wheels already in cache/wheels/ are reused without asking the index, so a
-second build runs offline. docs/PACKAGING.md describes the result.
+ONNX models on onnxruntime (watch_blender/core/perception/blazepose_onnx.py). Downloads go through
+pip and the configured index; wheels already in cache/wheels/ are reused without asking the index,
+so a second build runs offline. docs/PACKAGING.md describes the result.
 """
 
 from __future__ import annotations
@@ -34,9 +35,10 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / "dist"
 DEFAULT_WHEEL_CACHE = ROOT / "cache" / "wheels"
 DEFAULT_STAGING = ROOT / "build" / "extension"
-BLAZEPOSE_DIR = ROOT / "core" / "assets" / "blazepose"
+PACKAGE = ROOT / "watch_blender"  # the extension root: its contents are the zip's root
+BLAZEPOSE_DIR = PACKAGE / "core" / "assets" / "blazepose"
 BLAZEPOSE_FILES = ("pose_detection.onnx", "pose_landmark_full.onnx")
-WATCH_MODEL = ROOT / "core" / "assets" / "watch_small.onnx"
+WATCH_MODEL = PACKAGE / "core" / "assets" / "watch_small.onnx"
 
 # Python of each Blender line: 4.2-5.0 run 3.11, 5.1+ run 3.13.
 PYTHON_VERSIONS = ("3.11", "3.13")
@@ -76,9 +78,11 @@ PLATFORMS: dict[str, Platform] = {
     "macos-x64": Platform("macos-x64", ("macosx_13_0_x86_64",), (("onnxruntime", "1.23.2"),)),
 }
 
-# The packages the zip holds, beside the root __init__.py and the manifest. training/ and evaluation/
-# (torch, scipy, mocap, rendering, harnesses) sit beside them at the top level and are not shipped.
-SHIPPED_PACKAGES = ("core", "watch_blender", "operators")
+# The packages the zip holds, beside the package's __init__.py, __main__.py and the manifest.
+# training/ and evaluation/ (torch, scipy, mocap, rendering, harnesses) sit outside watch_blender/
+# at the repository's top level and are not shipped.
+SHIPPED_PACKAGES = ("core", "addon", "operators")
+ROOT_FILES = ("__init__.py", "__main__.py")
 
 _IGNORE_NAMES = {"__pycache__", ".gitignore", ".DS_Store"}
 _IGNORE_SUFFIXES = (".pyc", ".pyo", ".tmp")
@@ -214,9 +218,10 @@ def stage_sources(stage: Path) -> None:
     if stage.exists():
         shutil.rmtree(stage)
     stage.mkdir(parents=True)
-    shutil.copy2(ROOT / "__init__.py", stage / "__init__.py")
+    for name in ROOT_FILES:
+        shutil.copy2(PACKAGE / name, stage / name)
     for pkg in SHIPPED_PACKAGES:
-        shutil.copytree(ROOT / pkg, stage / pkg, ignore=_ignore)
+        shutil.copytree(PACKAGE / pkg, stage / pkg, ignore=_ignore)
     for extra in ("LICENSE", "LICENSE.txt", "LICENSE.md"):
         if (ROOT / extra).is_file():
             shutil.copy2(ROOT / extra, stage / extra)
@@ -257,7 +262,7 @@ def platform_manifest(source: dict, platform: Platform, wheels: list[str]) -> di
     return data
 
 
-def read_manifest(path: Path = ROOT / "blender_manifest.toml") -> dict:
+def read_manifest(path: Path = PACKAGE / "blender_manifest.toml") -> dict:
     with open(path, "rb") as fh:
         return tomllib.load(fh)
 
@@ -312,7 +317,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--python", default=",".join(PYTHON_VERSIONS), help="Python versions to ship wheels for")
     ap.add_argument("--keep-staging", action="store_true", help="keep build/extension/<platform>/")
     ap.add_argument(
-        "--require-model", action="store_true", help="fail when core/assets/watch_small.onnx is missing"
+        "--require-model",
+        action="store_true",
+        help="fail when watch_blender/core/assets/watch_small.onnx is missing",
     )
     args = ap.parse_args(argv)
     names = list(PLATFORMS) if args.platform == "all" else [args.platform]

@@ -2,7 +2,7 @@
 
 The add-on runs BlazePose with onnxruntime alone (core/perception/blazepose_onnx.py), because
 mediapipe has no wheels for the Python of Blender 5.1+. The weights are not ours to ship as a
-second copy: this script regenerates core/assets/blazepose/*.onnx from the mediapipe 0.10.21 wheel
+second copy: this script regenerates watch_blender/core/assets/blazepose/*.onnx from the mediapipe 0.10.21 wheel
 (or from a folder named by $WATCH_BLAZEPOSE_TFLITE_DIR) at build time, in a few seconds.
 
 The .tflite flatbuffer is read with the ``tflite`` package (its generated schema classes). Every
@@ -11,7 +11,7 @@ float32) become dense float32 initializers. The graph is rewritten in NCHW, the 
 onnxruntime's CPU kernels prefer, with a Transpose only after the NHWC input and before each 4-D
 output, so the ONNX model has the same inputs and outputs (names, shapes, NHWC) as the .tflite one.
 
-    python -m scripts.convert_blazepose [--out core/assets/blazepose] [--tflite-dir DIR] [--list-ops]
+    python -m scripts.convert_blazepose [--out watch_blender/core/assets/blazepose] [--tflite-dir DIR] [--list-ops]
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 TFLITE_DIR_ENV = "WATCH_BLAZEPOSE_TFLITE_DIR"
-DEFAULT_OUT = Path(__file__).resolve().parent.parent / "core" / "assets" / "blazepose"
+DEFAULT_OUT = Path(__file__).resolve().parent.parent / "watch_blender" / "core" / "assets" / "blazepose"
 OPSET = 17
 CONVERTER_VERSION = "1"
 
@@ -659,7 +659,9 @@ def convert_all(
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default core/assets/blazepose)")
+    ap.add_argument(
+        "--out", default=str(DEFAULT_OUT), help="output folder (default watch_blender/core/assets/blazepose)"
+    )
     ap.add_argument(
         "--tflite-dir",
         default=None,

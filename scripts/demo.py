@@ -19,7 +19,7 @@ OUT = ROOT / "out"
 
 def main() -> int:
     sys.path.insert(0, str(ROOT))
-    from watch_blender import cli
+    from watch_blender.addon import cli
 
     OUT.mkdir(exist_ok=True)
     blend, preview, result = OUT / "sample.blend", OUT / "sample_preview.png", OUT / "sample_result.npz"

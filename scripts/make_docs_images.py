@@ -79,8 +79,8 @@ def ensure_result(path: pathlib.Path) -> pathlib.Path:
 
 def build(result_path: pathlib.Path, *, backdrop: bool, collection: str):
     """One Result's scene (default CC0 body) in the current file -> (BuiltScene, Result)."""
-    from watch_blender import scene_build
-    from watch_blender._core import result as result_io
+    from watch_blender.addon import scene_build
+    from watch_blender.core import result as result_io
 
     res = result_io.load_result(str(result_path))
     video = scene_build.resolve_video(res, str(SAMPLE), str(result_path))
@@ -127,7 +127,7 @@ def _standard_colours(scene) -> None:
 
 def render_camera_view(result_path: pathlib.Path, out_path: pathlib.Path, tmp: str) -> pathlib.Path:
     """The camera's view at the middle frame: the body over the video plate (api.render_preview)."""
-    from watch_blender import api
+    from watch_blender.addon import api
 
     fresh_file()
     built, _ = build(result_path, backdrop=True, collection="WATCH")
@@ -218,7 +218,7 @@ def _sphere_mesh(name: str, radius: float):
 def add_camera_path(props: Props, camera, res, frame: int, colour, size: float) -> np.ndarray:
     """The camera's positions over the clip as a tube with a sphere each second, and a wire frustum
     where the camera is at ``frame`` -> the points drawn (N,3) in B."""
-    from watch_blender._core import frames as frames_mod
+    from watch_blender.core import frames as frames_mod
 
     _, loc = frames_mod.camera_w_to_blender(res.cam_R, res.cam_t)
     _tube(props, f"{camera.name} path", loc, 0.012 * size, colour)
@@ -251,7 +251,7 @@ def add_camera_path(props: Props, camera, res, frame: int, colour, size: float) 
 
 def add_pelvis_track(props: Props, res, floor_z: float, colour, size: float) -> np.ndarray:
     """The pelvis path dropped onto the floor -> its points (T,3) in B."""
-    from watch_blender._core import frames as frames_mod
+    from watch_blender.core import frames as frames_mod
 
     track = frames_mod.points_w_to_b(res.pelvis_w)
     track[:, 2] = floor_z + 0.01 * size

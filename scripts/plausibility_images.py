@@ -28,10 +28,10 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from core.default_body import default_rest_joints
-    from core.model.onnx_runner import WatchRunner
     from evaluation import plausibility
     from training.observation_cache import cached_observations
+    from watch_blender.core.default_body import default_rest_joints
+    from watch_blender.core.model.onnx_runner import WatchRunner
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--videos", default="../shared/data/realvideo")

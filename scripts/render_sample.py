@@ -20,14 +20,14 @@ from scipy.ndimage import gaussian_filter1d
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from core.errors import InputFormatError  # noqa: E402
-from core.frames import fov_to_focal  # noqa: E402
-from core.geometry import rot_x  # noqa: E402
 from training.mocap import load_motion_cache  # noqa: E402
 from training.render.benchmark import shot_quality  # noqa: E402
 from training.render.clip_render import Look, RenderSettings, render_clip, truth_path  # noqa: E402
 from training.render.clip_truth import ClipMotion, motion_from_clip  # noqa: E402
 from training.simulation.cameras import CameraTrack, Intrinsics, look_at  # noqa: E402
+from watch_blender.core.errors import InputFormatError  # noqa: E402
+from watch_blender.core.frames import fov_to_focal  # noqa: E402
+from watch_blender.core.geometry import rot_x  # noqa: E402
 
 WIDTH, HEIGHT, FPS = 640, 360, 30
 LOOK = Look(

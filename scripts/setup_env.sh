@@ -24,7 +24,7 @@ if [ ! -f "$stamp" ]; then
   touch "$stamp"
 fi
 # BlazePose's bundled models, converted to ONNX (build artefacts, not committed; ~1.5 s).
-if [ ! -f core/assets/blazepose/pose_landmark_full.onnx ] || [ ! -f core/assets/blazepose/pose_detection.onnx ]; then
+if [ ! -f watch_blender/core/assets/blazepose/pose_landmark_full.onnx ] || [ ! -f watch_blender/core/assets/blazepose/pose_detection.onnx ]; then
   echo "[setup] converting BlazePose models to ONNX"
   .venv/bin/python -m scripts.convert_blazepose
 fi

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from core import skeleton
+from watch_blender.core import skeleton
 
 DATA_KINDS = (
     "objects",
@@ -32,8 +32,8 @@ def registered_addon(suffix: str, preferences: bool = False, commands: dict | No
     """
     import bpy
 
-    from operators import registration
-    from watch_blender import preferences as prefs
+    from watch_blender.addon import preferences as prefs
+    from watch_blender.operators import registration
 
     addon = None
     if preferences:

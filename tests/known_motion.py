@@ -12,8 +12,8 @@ import os
 import cv2
 import numpy as np
 
-from core import geometry, result, skeleton
-from core.default_body import default_rest_joints
+from watch_blender.core import geometry, result, skeleton
+from watch_blender.core.default_body import default_rest_joints
 
 
 def look_at(c: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -69,7 +69,7 @@ def expected_joints_b(res: result.Result) -> np.ndarray:
     """(T,55,3) joint positions in B by core FK on the default skeleton scaled by body_scale."""
     rest = default_rest_joints() * res.body_scale
     _, pos = skeleton.forward_kinematics(res.local_rotations(), rest, res.pelvis_w)
-    from core import frames
+    from watch_blender.core import frames
 
     return frames.points_w_to_b(pos)
 

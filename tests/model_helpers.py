@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.model.output_layout import join_outputs
-from core.window_spec import OUTPUTS
+from watch_blender.core.model.output_layout import join_outputs
+from watch_blender.core.window_spec import OUTPUTS
 
 
 def oracle_outputs(seq: dict[str, np.ndarray]) -> np.ndarray:

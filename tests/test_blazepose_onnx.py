@@ -22,10 +22,10 @@ import cv2
 import numpy as np
 import pytest
 
-from core import errors
-from core.errors import InputFormatError, ModelFileError
-from core.perception import blazepose_onnx as bp
 from scripts import convert_blazepose as cb
+from watch_blender.core import errors
+from watch_blender.core.errors import InputFormatError, ModelFileError
+from watch_blender.core.perception import blazepose_onnx as bp
 
 W, H = 640, 360
 MEDIAN_PX, MAX_PX = 0.5, 6.0  # video mode (tracking drifts by round-off)
@@ -350,7 +350,7 @@ def test_the_detector_counts_people_on_the_frames_it_runs(astronaut):
 
 
 def test_a_video_with_two_people_warns_which_was_tracked(astronaut, tmp_path):
-    from core.perception.frontend import run_frontend
+    from watch_blender.core.perception.frontend import run_frontend
 
     two = np.concatenate([astronaut, np.zeros_like(astronaut)[:, :100], astronaut], axis=1)
     path = str(tmp_path / "two.mp4")
@@ -459,10 +459,10 @@ def render_test_clip() -> np.ndarray:
     import bpy
     from mathutils import Matrix
 
-    from core.frames import camera_w_to_blender, points_w_to_b
     from training.render.bodies import walking_body
     from training.render.camera_paths import smooth_path
     from training.render.scene import BodySpec, RoomSpec, build_scene
+    from watch_blender.core.frames import camera_w_to_blender, points_w_to_b
 
     body = walking_body(T_CLIP, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     verts = body.vertices.copy()
@@ -551,7 +551,7 @@ def test_world_and_visibility_filters_match_mediapipe(rendered_frames):
 @pytest.mark.blender
 def test_drop_in_detector_matches_the_mediapipe_one(rendered_frames, onnx_dirs):
     pytest.importorskip("mediapipe")
-    from core.perception.keypoints_mediapipe import BlazePoseDetector
+    from watch_blender.core.perception.keypoints_mediapipe import BlazePoseDetector
 
     ours = bp.BlazePoseOnnxDetector(model_dir=onnx_dirs["runtime"])
     with BlazePoseDetector() as theirs:

@@ -1,5 +1,5 @@
 """The 'watch' command: the handler registered with bpy.utils.register_cli_command, called with argv
-(there is no Blender binary here), the same from ``python -m watch_blender.cli``, and batch."""
+(there is no Blender binary here), the same from ``python -m watch_blender``, and batch."""
 
 import os
 import subprocess
@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 from known_motion import expected_joints_b, known_result, write_video
 
-from core import frames, skeleton
-from core.default_body import default_rest_joints
-from core.result import load_result, result_joints_world, save_result
+from watch_blender.core import frames, skeleton
+from watch_blender.core.default_body import default_rest_joints
+from watch_blender.core.result import load_result, result_joints_world, save_result
 
 bpy = pytest.importorskip("bpy")
 from blender_helpers import data_snapshot, evaluated_joints, fresh_file, registered_addon  # noqa: E402
 
-from watch_blender import api, job_runner  # noqa: E402
+from watch_blender.addon import api, job_runner  # noqa: E402
 
 pytestmark = pytest.mark.blender
 ROOT = Path(__file__).resolve().parents[1]
@@ -185,7 +185,7 @@ def test_python_api_matches_the_cli(take, tmp_path):
 def test_python_dash_m_with_the_bpy_module(take, tmp_path):
     res, npz, video = take
     out = tmp_path / "m.blend"
-    p = subprocess.run([sys.executable, "-m", "watch_blender.cli", "import-result", npz, "--out", str(out)],
+    p = subprocess.run([sys.executable, "-m", "watch_blender", "import-result", npz, "--out", str(out)],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert p.returncode == 0, p.stderr[-2000:]
     assert "[watch] done: 40 frames" in p.stdout and out.is_file()
@@ -310,7 +310,7 @@ def test_blender_s_own_render_and_save_lines_stay_out_of_the_output(watch_comman
 def test_blender_output_keeps_every_other_line(capfd):
     import os as os_
 
-    from watch_blender import blender_output
+    from watch_blender.addon import blender_output
 
     with blender_output.filtered(stdout=blender_output.FILE_SAVED, stderr=(blender_output.EGL_PROBING,)):
         os_.write(1, b'Info: Saved copy as "x.blend"\nkept on stdout\n')

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 from known_motion import expected_joints_b, known_result, write_video
 
-from core import errors
-from core.import_options import ImportOptions
-from core.result import load_result, save_result
+from watch_blender.core import errors
+from watch_blender.core.import_options import ImportOptions
+from watch_blender.core.result import load_result, save_result
 
 bpy = pytest.importorskip("bpy")
 from blender_helpers import data_snapshot, evaluated_joints, fresh_file, registered_addon  # noqa: E402
 
-from watch_blender import api, cli, export, import_summary, panel, preferences  # noqa: E402
+from watch_blender.addon import api, cli, export, import_summary, panel, preferences  # noqa: E402
 
 pytestmark = pytest.mark.blender
 SAMPLED = (1, 9, 23, 40)
@@ -126,7 +126,7 @@ def test_preference_defaults_reach_the_operator_and_the_api(tmp_path, monkeypatc
             seen["threads"] = options.threads
             return known_result(T=8, source=os.path.basename(path))
 
-        from watch_blender import job_runner
+        from watch_blender.addon import job_runner
 
         monkeypatch.setattr(job_runner, "run_pipeline", fake)
         api.import_video(write_video(tmp_path / "t.mp4", 8), camera_motion="STATIC")
@@ -138,7 +138,7 @@ def test_preference_defaults_reach_the_operator_and_the_api(tmp_path, monkeypatc
 
 
 def test_first_run_checks_name_what_is_missing(monkeypatch, tmp_path):
-    from core.model import model_file
+    from watch_blender.core.model import model_file
 
     monkeypatch.setattr(model_file, "DEFAULT_MODEL", tmp_path / "watch_small.onnx")
     checks = dict((text, ok) for ok, text in preferences.first_run_checks())
@@ -166,8 +166,8 @@ def test_summary_is_stored_on_the_collection_and_survives_saving(imported, tmp_p
 
 
 def test_camera_motion_kind_of_a_tripod_pan_and_a_still_camera():
-    from core import geometry
-    from core.result import camera_motion_kind
+    from watch_blender.core import geometry
+    from watch_blender.core.result import camera_motion_kind
 
     T = 30
     pan = geometry.rot_y(np.linspace(0, 0.3, T))
@@ -343,7 +343,7 @@ def test_a_failing_export_undoes_the_import(tmp_path):
     def broken(arm, path, *a, **k):
         raise errors.InputFormatError("disk full")
 
-    import watch_blender.export as export_mod
+    import watch_blender.addon.export as export_mod
 
     real = export_mod.export_bvh
     export_mod.export_bvh = broken

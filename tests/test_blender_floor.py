@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from test_grounding import REST, as_network, walk
 
-from core.default_body import default_rest_joints
-from core.model.grounding import ground_motion
-from core.result import result_from_world
+from watch_blender.core.default_body import default_rest_joints
+from watch_blender.core.model.grounding import ground_motion
+from watch_blender.core.result import result_from_world
 
 bpy = pytest.importorskip("bpy")
 from blender_helpers import evaluated_vertices, fresh_file  # noqa: E402
 
-from watch_blender import scene_build  # noqa: E402
+from watch_blender.addon import scene_build  # noqa: E402
 
 pytestmark = pytest.mark.blender
 

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from known_motion import expected_joints_b, known_result, write_video
 
-from core import errors, frames
-from core.progress import CancelToken
-from core.result import save_result
+from watch_blender.core import errors, frames
+from watch_blender.core.progress import CancelToken
+from watch_blender.core.result import save_result
 
 bpy = pytest.importorskip("bpy")
 from blender_helpers import data_snapshot, evaluated_joints, fresh_file, registered_addon  # noqa: E402
 
-from operators import import_video as op_mod  # noqa: E402
-from watch_blender import job_runner  # noqa: E402
+from watch_blender.addon import job_runner  # noqa: E402
+from watch_blender.operators import import_video as op_mod  # noqa: E402
 
 pytestmark = pytest.mark.blender
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""Retargeting with real bpy (watch_blender.retarget) onto real rigs built in the test.
+"""Retargeting with real bpy (watch_blender.addon.retarget) onto real rigs built in the test.
 
 Source: the WATCH SMPL-X armature that scene_build makes from known motion. Targets: Rigify's
 human metarig (A-pose arms, other proportions), an armature imported by Blender's own BVH importer
@@ -17,14 +17,14 @@ import numpy as np
 import pytest
 from known_motion import known_result
 
-from core import errors, geometry, skeleton
-from core.default_body import default_rest_joints
+from watch_blender.core import errors, geometry, skeleton
+from watch_blender.core.default_body import default_rest_joints
 
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="watch_retarget_"))
 bpy = pytest.importorskip("bpy")
 from blender_helpers import data_snapshot, fresh_file  # noqa: E402
 
-from watch_blender import retarget, scene_build  # noqa: E402
+from watch_blender.addon import retarget, scene_build  # noqa: E402
 
 pytestmark = pytest.mark.blender
 J = skeleton.JOINT_INDEX
@@ -158,7 +158,7 @@ def test_stored_map_edit_and_errors_leave_the_scene_as_it_was():
 
 
 def test_operator_runs_on_the_selection():
-    from operators import registration
+    from watch_blender.operators import registration
 
     registration.register()
     try:
@@ -291,8 +291,8 @@ _RIGIFY_SCRIPT = textwrap.dedent(
     os.environ["BLENDER_USER_RESOURCES"] = {res!r}
     import bpy, addon_utils, numpy as np
     import test_blender_retarget as t
-    from watch_blender import retarget
-    from core import rig_maps
+    from watch_blender.addon import retarget
+    from watch_blender.core import rig_maps
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     src = t._source(T=24)
     addon_utils.enable("rigify", default_set=True)

@@ -1,4 +1,4 @@
-"""The Blender scene of a Result (watch_blender.scene_build) against core's maths, with real bpy.
+"""The Blender scene of a Result (watch_blender.addon.scene_build) against core's maths, with real bpy.
 
 Results come from known motion (tests/known_motion.py); every check compares what Blender
 evaluates (depsgraph) with what core computes, so the scene is right by measurement.
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from known_motion import expected_joints_b, known_result, write_video
 
-from core import blender_pose, errors, frames, geometry, skeleton, skinning
-from core.default_body import default_rest_joints, load_default_body
+from watch_blender.core import blender_pose, errors, frames, geometry, skeleton, skinning
+from watch_blender.core.default_body import default_rest_joints, load_default_body
 
 bpy = pytest.importorskip("bpy")
 from blender_helpers import (  # noqa: E402
@@ -22,7 +22,7 @@ from blender_helpers import (  # noqa: E402
     scene_settings,
 )
 
-from watch_blender import scene_build  # noqa: E402
+from watch_blender.addon import scene_build  # noqa: E402
 
 pytestmark = pytest.mark.blender
 MM = 1e-3
@@ -252,7 +252,7 @@ def test_a_failure_mid_build_leaves_nothing_behind(tmp_path, monkeypatch, where)
 
 
 def test_cancel_mid_build_leaves_nothing_behind():
-    from core.progress import CancelToken
+    from watch_blender.core.progress import CancelToken
 
     token = CancelToken()
     before = data_snapshot()
@@ -297,7 +297,7 @@ def _smplx_like_file(path):
 
 
 def test_smplx_mesh_with_shape_follows_the_model(tmp_path):
-    from core.body_model import load_smplx_model
+    from watch_blender.core.body_model import load_smplx_model
 
     path = _smplx_like_file(tmp_path / "smplx_like.npz")
     res = known_result(T=8, seed=16)

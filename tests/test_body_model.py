@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.body_model import load_smplx_model, pad_to_all_joints
-from core.errors import ModelFileError
-from core.geometry import axis_angle_to_matrix
-from core.skeleton import NUM_JOINTS, PARENTS
+from watch_blender.core.body_model import load_smplx_model, pad_to_all_joints
+from watch_blender.core.errors import ModelFileError
+from watch_blender.core.geometry import axis_angle_to_matrix
+from watch_blender.core.skeleton import NUM_JOINTS, PARENTS
 
 V = 240
 P = (NUM_JOINTS - 1) * 9

@@ -146,7 +146,9 @@ def test_the_last_stage_is_the_bundled_model() -> None:
     pytest.importorskip("torch")
     from training.network import NetConfig
 
-    model = onnx.load(str(ROOT / "core" / "assets" / "watch_small.onnx"), load_external_data=False)
+    model = onnx.load(
+        str(ROOT / "watch_blender" / "core" / "assets" / "watch_small.onnx"), load_external_data=False
+    )
     meta = {p.key: p.value for p in model.metadata_props}
     last = _load(LINEAGE[-1][1])
     assert json.loads(meta["net_config"]) == asdict(NetConfig(**last["model"]))

@@ -8,13 +8,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.default_body import default_height, default_rest_joints, load_default_body
-from core.geometry import axis_angle_to_matrix, rot_y
-from core.skeleton import JOINT_INDEX, JOINT_NAMES, MIRROR_INDEX, NUM_JOINTS, PARENTS, forward_kinematics
-from core.skinning import lbs, lbs_dense
+from watch_blender.core.default_body import default_height, default_rest_joints, load_default_body
+from watch_blender.core.geometry import axis_angle_to_matrix, rot_y
+from watch_blender.core.skeleton import (
+    JOINT_INDEX,
+    JOINT_NAMES,
+    MIRROR_INDEX,
+    NUM_JOINTS,
+    PARENTS,
+    forward_kinematics,
+)
+from watch_blender.core.skinning import lbs, lbs_dense
 
 REPO = Path(__file__).resolve().parents[1]
-ASSET = REPO / "core" / "assets" / "default_body.npz"
+ASSET = REPO / "watch_blender" / "core" / "assets" / "default_body.npz"
 MAKEHUMAN = REPO.parent / "shared" / "data" / "makehuman"
 J = JOINT_INDEX
 

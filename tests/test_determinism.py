@@ -26,10 +26,10 @@ import cv2
 import numpy as np
 import pytest
 
-from core.import_options import ImportOptions
-from core.perception import blazepose_onnx, camera_motion
-from core.pipeline import run_pipeline
-from core.result import Result
+from watch_blender.core.import_options import ImportOptions
+from watch_blender.core.perception import blazepose_onnx, camera_motion
+from watch_blender.core.pipeline import run_pipeline
+from watch_blender.core.result import Result
 
 SAMPLE = Path(__file__).resolve().parents[1] / "samples" / "sample.mp4"
 PAN_FOCAL_PX = 400.0

@@ -21,13 +21,13 @@ import pytest
 from known_motion import known_result, write_video
 from mp4_edit import _find
 
-from core import errors, import_warnings
-from core.import_options import ImportOptions, check_focal_for_width
-from core.perception import keypoint_files
-from core.perception.camera_sources import read_gyro_csv
-from core.perception.frontend import run_frontend
-from core.result import KEYS, check_arrays, load_result, save_result
-from core.safe_paths import check_local_video, is_remote_path
+from watch_blender.core import errors, import_warnings
+from watch_blender.core.import_options import ImportOptions, check_focal_for_width
+from watch_blender.core.perception import keypoint_files
+from watch_blender.core.perception.camera_sources import read_gyro_csv
+from watch_blender.core.perception.frontend import run_frontend
+from watch_blender.core.result import KEYS, check_arrays, load_result, save_result
+from watch_blender.core.safe_paths import check_local_video, is_remote_path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -119,7 +119,7 @@ def test_keypoint_and_smplx_files_are_bounded_too(tmp_path):
         keypoint_files.load_keypoints(path)
     from test_body_model import synthetic_arrays
 
-    from core.body_model import load_smplx_model
+    from watch_blender.core.body_model import load_smplx_model
 
     a = synthetic_arrays()
     del a["posedirs"]
@@ -273,7 +273,7 @@ def test_a_cut_faststart_mp4_says_how_many_frames_it_decoded(tmp_path):
     assert 0 < len(obs) < T
     assert any(f"Only {len(obs)} of the {T} frames" in w for w in obs.warnings), obs.warnings
     # the whole import stores the warning in the Result: a Result read back from its .npz has it
-    from core.pipeline import run_pipeline
+    from watch_blender.core.pipeline import run_pipeline
 
     res = run_pipeline(
         str(cut), ImportOptions(camera_motion="STATIC"), keypoints_file=str(tmp_path / "kp.npz")
@@ -297,7 +297,7 @@ def test_two_people_in_view_say_which_was_taken(tmp_path):
 
 
 def test_several_people_seen_by_the_detector_say_which_was_taken():
-    from core.perception.frontend import detector_crowd_warning
+    from watch_blender.core.perception.frontend import detector_crowd_warning
 
     assert detector_crowd_warning([]) == "" and detector_crowd_warning([(1, 0.5), (0, 0.5)]) == ""
     w = detector_crowd_warning([(2, 0.0), (1, 0.5), (3, 0.0), (0, 0.5)])
@@ -338,7 +338,7 @@ def test_the_person_option_picks_who_is_tracked(tmp_path, person, x, rule):
 
 
 def test_the_person_option_reaches_the_pipeline(tmp_path):
-    from core.pipeline import observe
+    from watch_blender.core.pipeline import observe
 
     T = 6
     video = write_video(tmp_path / "v.mp4", T, (96, 48))
@@ -367,7 +367,7 @@ def test_a_bad_person_option_names_the_allowed_values(tmp_path, person):
 
 
 def test_good_person_options_are_read_as_rule_or_index():
-    from core.perception.person_track import parse_person
+    from watch_blender.core.perception.person_track import parse_person
 
     assert [parse_person(v) for v in ("largest", " Central ", 0, "3", np.int64(2))] == [
         "largest",
@@ -408,8 +408,8 @@ def test_a_person_seen_on_few_frames_is_a_warning():
 
 def test_onnxruntime_leaves_no_session_file(tmp_path):
     code = (
-        "from core.ort_quiet import import_onnxruntime; ort = import_onnxruntime();"
-        "from core.model.model_file import load_model; load_model(None)"
+        "from watch_blender.core.ort_quiet import import_onnxruntime; ort = import_onnxruntime();"
+        "from watch_blender.core.model.model_file import load_model; load_model(None)"
     )
     env = {**os.environ, "TMPDIR": str(tmp_path)}
     p = subprocess.run(
@@ -482,7 +482,7 @@ def stray_sigint():
 def test_ctrl_c_three_times_during_the_analysis_exits_130_and_writes_nothing(
     watch_command, take, tmp_path, monkeypatch, capsys, stray_sigint
 ):
-    from watch_blender import job_runner
+    from watch_blender.addon import job_runner
 
     _, npz, video = take
     monkeypatch.setattr(job_runner, "run_pipeline", _slow_pipeline)
@@ -508,7 +508,7 @@ def test_ctrl_c_three_times_during_the_analysis_exits_130_and_writes_nothing(
 def test_ctrl_c_at_each_later_stage_writes_nothing(
     watch_command, take, tmp_path, monkeypatch, stage, stray_sigint
 ):
-    from watch_blender import api, export, scene_build
+    from watch_blender.addon import api, export, scene_build
 
     _, npz, video = take
     owner = {"load_result": api.result_io, "build_scene": scene_build, "export_motion": export,
@@ -532,7 +532,7 @@ def test_ctrl_c_at_each_later_stage_writes_nothing(
 def test_python_dash_m_stops_on_ctrl_c(take, tmp_path):
     _, npz, video = take
     code = (
-        "import sys, time; from watch_blender import cli, job_runner\n"
+        "import sys, time; from watch_blender.addon import cli, job_runner\n"
         "def slow(v, o, p, c):\n"
         "    while True:\n"
         "        p('Reading video', 0.1); time.sleep(0.01)\n"
@@ -571,7 +571,7 @@ def test_python_dash_m_stops_on_ctrl_c(take, tmp_path):
 def test_bad_output_paths_fail_before_the_analysis(
     watch_command, take, tmp_path, monkeypatch, capsys, args, match
 ):
-    from watch_blender import job_runner
+    from watch_blender.addon import job_runner
 
     _, _, video = take
     calls = []
@@ -596,7 +596,7 @@ def test_overwriting_leaves_no_backup_or_temporaries(watch_command, take, tmp_pa
 
 @pytest.mark.blender
 def test_a_result_source_that_is_not_a_local_video_is_not_opened(take, tmp_path, bpy_mod):
-    from watch_blender import api
+    from watch_blender.addon import api
 
     res, _, video = take
     (tmp_path / "secret.txt").write_text("private")
@@ -614,7 +614,7 @@ def test_a_result_source_that_is_not_a_local_video_is_not_opened(take, tmp_path,
 def test_fbx_reimports_on_frames_1_to_n_with_the_camera(take, tmp_path, bpy_mod):
     from blender_helpers import evaluated_joints
 
-    from watch_blender import api, export
+    from watch_blender.addon import api, export
 
     res, _, video = take
     info = api.import_result(res, video_path=video)
@@ -645,7 +645,7 @@ def test_fbx_reimports_on_frames_1_to_n_with_the_camera(take, tmp_path, bpy_mod)
 def test_bvh_y_up_reimports_with_blenders_defaults(take, tmp_path, bpy_mod):
     from blender_helpers import evaluated_joints
 
-    from watch_blender import api, export
+    from watch_blender.addon import api, export
 
     res, _, video = take
     info = api.import_result(res, video_path=video)

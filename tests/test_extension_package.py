@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from known_motion import known_result
 
-from core.result import save_result
 from scripts import build_extension as be
+from watch_blender.core.result import save_result
 
 bpy = pytest.importorskip("bpy")
 
@@ -29,7 +29,7 @@ pytestmark = [pytest.mark.blender, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[1]
 PLATFORM = "linux-x64"
 SAMPLE_VIDEO = ROOT / "samples" / "sample.mp4"
-WATCH_MODEL = ROOT / "core" / "assets" / "watch_small.onnx"
+WATCH_MODEL = ROOT / "watch_blender" / "core" / "assets" / "watch_small.onnx"
 VIDEO_FRAMES = 20
 
 
@@ -110,7 +110,8 @@ def test_zip_holds_the_runtime_files_and_only_the_needed_wheels(built):
         expected[name.replace("-", "_")] = {(version, t) for t in tags}
     assert dists == expected
     assert not {"numpy", "mediapipe", "torch"} & set(dists)
-    for f in ("__init__.py", "watch_blender/registration.py", "operators/import_video.py", "core/pipeline.py",
+    for f in ("__init__.py", "__main__.py", "operators/registration.py", "operators/import_video.py",
+              "addon/cli.py", "core/pipeline.py",
               "core/perception/blazepose_onnx.py", "core/assets/default_body.npz",
               "core/assets/blazepose/pose_detection.onnx", "core/assets/blazepose/pose_landmark_full.onnx"):  # fmt: skip
         assert f in names, f
@@ -133,10 +134,10 @@ def _render_walk(path: Path, T: int = VIDEO_FRAMES, W: int = 640, H: int = 360) 
     import cv2
     from mathutils import Matrix
 
-    from core.frames import camera_w_to_blender, points_w_to_b
     from training.render.bodies import walking_body
     from training.render.camera_paths import smooth_path
     from training.render.scene import BodySpec, RoomSpec, build_scene
+    from watch_blender.core.frames import camera_w_to_blender, points_w_to_b
 
     body = walking_body(T, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     R, c = smooth_path(T, pan_deg_s=6, start_deg=(0, -8, 0), shake_deg=0.3, seed=1)

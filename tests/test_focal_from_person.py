@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.geometry import rot_x, rot_y
-from core.keypoint_layout import keypoints_3d
-from core.perception import focal_from_person as fp
-from core.perception.intrinsics import default_focal_px
-from core.skeleton import forward_kinematics
 from training.synthetic import synthetic_motion
+from watch_blender.core.geometry import rot_x, rot_y
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.perception import focal_from_person as fp
+from watch_blender.core.perception.intrinsics import default_focal_px
+from watch_blender.core.skeleton import forward_kinematics
 
 W, H, FPS = 1280, 720, 30.0
 
@@ -159,7 +159,7 @@ def test_frontend_takes_the_focal_length_from_the_person(tmp_path):
     """A tripod video with a keypoint file: no frame pairs, so the person sets the focal length."""
     from known_motion import write_video
 
-    from core.perception.frontend import run_frontend
+    from watch_blender.core.perception.frontend import run_frontend
 
     scale = 0.25  # a 320 x 180 video: the same picture, a quarter the size
     kp = walker_keypoints(900.0, 15.0, 2.0, **WALK)

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 from model_helpers import oracle_outputs
 
-from core.geometry import axis_angle_to_matrix, rotation_angle, sixd_to_matrix
-from core.model.decoder import decode
-from core.model.foot_lock import (
+from training.synthetic import synthetic_sequence
+from watch_blender.core.geometry import axis_angle_to_matrix, rotation_angle, sixd_to_matrix
+from watch_blender.core.model.decoder import decode
+from watch_blender.core.model.foot_lock import (
     PIN_SMOOTH_SIGMA,
     contact_phases,
     lock_pelvis,
@@ -16,10 +17,9 @@ from core.model.foot_lock import (
     rotation_between,
     two_bone_ik,
 )
-from core.model.output_layout import CONTACT_JOINTS
-from core.model.smoothing import gaussian_smooth
-from core.skeleton import forward_kinematics
-from training.synthetic import synthetic_sequence
+from watch_blender.core.model.output_layout import CONTACT_JOINTS
+from watch_blender.core.model.smoothing import gaussian_smooth
+from watch_blender.core.skeleton import forward_kinematics
 
 
 def _walk_in_place(T: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from core import frames, geometry
+from watch_blender.core import frames, geometry
 
 finite = st.floats(-3.0, 3.0, allow_nan=False)
 
@@ -157,7 +157,7 @@ def test_empty_and_single(n):
 
 
 def test_best_rotation_recovers_rotations_and_never_reflects():
-    from core.geometry import best_rotation, random_rotations
+    from watch_blender.core.geometry import best_rotation, random_rotations
 
     rng = np.random.default_rng(3)
     R = random_rotations(4, rng)
@@ -174,7 +174,7 @@ def test_best_rotation_recovers_rotations_and_never_reflects():
 
 
 def test_turns_to_dot_reach_the_target_dot_product() -> None:
-    from core.geometry import axis_angle_to_matrix, turns_to_dot
+    from watch_blender.core.geometry import axis_angle_to_matrix, turns_to_dot
 
     rng = np.random.default_rng(5)
     u, v = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))

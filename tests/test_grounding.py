@@ -13,17 +13,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.default_body import default_rest_joints
-from core.geometry import rot_x, rot_y, rot_z
-from core.heading import integrate_velocity, local_velocity
-from core.model import floor as floor_mod
-from core.model.decoder import Decoded
-from core.model.ground_solve import sole_offsets
-from core.model.grounding import ground_motion
-from core.result import load_result
-from core.skeleton import forward_kinematics
-from core.soles import sole_points
 from training.metrics import path_length
+from watch_blender.core.default_body import default_rest_joints
+from watch_blender.core.geometry import rot_x, rot_y, rot_z
+from watch_blender.core.heading import integrate_velocity, local_velocity
+from watch_blender.core.model import floor as floor_mod
+from watch_blender.core.model.decoder import Decoded
+from watch_blender.core.model.ground_solve import sole_offsets
+from watch_blender.core.model.grounding import ground_motion
+from watch_blender.core.result import load_result
+from watch_blender.core.skeleton import forward_kinematics
+from watch_blender.core.soles import sole_points
 
 REST = default_rest_joints()[:22]
 

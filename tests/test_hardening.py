@@ -21,15 +21,15 @@ import pytest
 from known_motion import known_result, write_video
 from mp4_edit import media_timescale, set_frame_durations, set_rotation
 
-from core import errors
-from core.frames import intrinsics_matrix, project_points
-from core.perception.video import iter_frames
-from core.result import FORMAT_VERSION, KEYS
+from watch_blender.core import errors
+from watch_blender.core.frames import intrinsics_matrix, project_points
+from watch_blender.core.perception.video import iter_frames
+from watch_blender.core.result import FORMAT_VERSION, KEYS
 
 bpy = pytest.importorskip("bpy")
 from blender_helpers import data_snapshot, fresh_file, scene_settings  # noqa: E402
 
-from watch_blender import api  # noqa: E402
+from watch_blender.addon import api  # noqa: E402
 
 pytestmark = pytest.mark.blender
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +40,7 @@ T_SEEN, T_GONE = 14, 6
 @pytest.fixture(scope="session")
 def model():
     """None for the bundled model, else the path of a tiny untrained export."""
-    from core.model.model_file import DEFAULT_MODEL
+    from watch_blender.core.model.model_file import DEFAULT_MODEL
 
     if DEFAULT_MODEL.is_file():
         return None
@@ -137,7 +137,7 @@ def test_person_in_some_frames_gets_the_right_mask(person, model):
     info = run_import(
         video, model, camera_motion="STATIC", focal_px=F, save_result=str(person["dir"] / "walk.npz")
     )
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     res = load_result(info["result_path"])
     assert res.num_frames == T_SEEN + T_GONE and tuple(res.image_size) == (W, H)
@@ -165,7 +165,7 @@ def test_4k_frames(person, model, tmp_path):
     big = [cv2.resize(f, (3840, 2160), interpolation=cv2.INTER_LINEAR) for f in person["frames"][:3]]
     video = write_frames(tmp_path / "uhd.mp4", big)
     info = run_import(video, model, camera_motion="STATIC", save_result=str(tmp_path / "uhd.npz"))
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     res = load_result(info["result_path"])
     assert tuple(res.image_size) == (3840, 2160) and res.valid.all()
@@ -176,7 +176,7 @@ def test_portrait_video(person, model, tmp_path):
     x0 = W // 2 - 50 + int(0.2 * F / 4.5)  # a 100 x 180 crop around the body
     video = write_frames(tmp_path / "portrait.mp4", [f[:, x0 : x0 + 100] for f in person["frames"][:T_SEEN]])
     info = run_import(video, model, camera_motion="ESTIMATE", save_result=str(tmp_path / "p.npz"))
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     res = load_result(info["result_path"])
     assert tuple(res.image_size) == (100, 180) and res.valid.all()
@@ -193,7 +193,7 @@ def test_rotated_phone_video(person, model, tmp_path):
     info = run_import(
         video, model, camera_motion="STATIC", focal_px=F, save_result=str(tmp_path / "phone.npz")
     )
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     res = load_result(info["result_path"])
     assert tuple(res.image_size) == (W, H) and res.valid.all()  # the picture as a player shows it
@@ -202,7 +202,7 @@ def test_rotated_phone_video(person, model, tmp_path):
 
 @pytest.mark.parametrize("degrees, corner", [(90, "top-right"), (180, "bottom-right"), (270, "bottom-left")])
 def test_rotation_metadata_turns_the_picture_clockwise(tmp_path, degrees, corner):
-    from core.perception.video import iter_frames, probe_video
+    from watch_blender.core.perception.video import iter_frames, probe_video
 
     img = np.zeros((48, 64, 3), np.uint8)
     img[:12, :16] = 255  # a mark in the stored picture's top-left corner
@@ -285,7 +285,7 @@ def test_very_short_videos(tmp_path, model, T, camera):
     info = run_import(
         video, model, keypoints_file=kp, camera_motion=camera, save_result=str(tmp_path / "r.npz")
     )
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     res = load_result(info["result_path"])
     assert res.num_frames == T and res.valid.all() and res.frame_index.tolist() == list(range(T))
@@ -297,7 +297,7 @@ def test_a_longer_video_at_60_fps(tmp_path, model):
     T = 900
     video, kp, _ = keypoint_video(tmp_path, "long", T, (48, 48), fps=60.0)
     info = run_import(video, model, keypoints_file=kp, save_result=str(tmp_path / "long.npz"))
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     res = load_result(info["result_path"])
     assert res.num_frames == T and res.fps == 60.0 and res.valid.all()
@@ -309,7 +309,7 @@ def test_a_longer_video_at_60_fps(tmp_path, model):
 def test_odd_sizes(tmp_path, model, size):
     video, kp, _ = keypoint_video(tmp_path, "odd", 8, size)
     info = run_import(video, model, keypoints_file=kp, save_result=str(tmp_path / "odd.npz"))
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     res = load_result(info["result_path"])
     # OpenCV's writer (every codec here) rounds odd sizes down to even: 17x33 is stored as 16x32
@@ -324,13 +324,13 @@ def test_variable_frame_rate(tmp_path, model):
     ts = media_timescale(video)
     set_frame_durations(video, [ts // 30] * 10 + [ts // 15] * 10 + [ts // 30] * 10)
     info = run_import(video, model, keypoints_file=kp, save_result=str(tmp_path / "vfr.npz"))
-    from core.result import load_result
+    from watch_blender.core.result import load_result
 
     res = load_result(info["result_path"])
     # every frame gets its row; the scene's rate is the average (frames / duration) ...
     assert res.num_frames == 30 and res.fps == pytest.approx(30 / (4 / 3), rel=1e-3)
     # ... while the model reads each frame at its own time (core.model.conditions)
-    from core.perception.frontend import run_frontend
+    from watch_blender.core.perception.frontend import run_frontend
 
     obs = run_frontend(video, keypoints_file=kp, camera_source="static")
     expected = np.array([1 / 30] * 10 + [1 / 15] * 10 + [1 / 30] * 9)
@@ -399,7 +399,7 @@ def test_wrong_smplx_files_are_named(tmp_path, model):
 
 
 def test_cancel_at_every_stage_leaves_the_scene_untouched(person, model, tmp_path):
-    from core.progress import CancelToken
+    from watch_blender.core.progress import CancelToken
 
     video = write_frames(tmp_path / "walk.mp4", person["frames"][:10])
     stages: list[str] = []

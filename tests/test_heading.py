@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core import geometry, heading
+from watch_blender.core import geometry, heading
 
 seeds = st.integers(0, 2**31 - 1)
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from core.errors import InputFormatError
-from core.import_options import ImportOptions
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.import_options import ImportOptions
 
 
 def test_defaults_are_valid_and_estimate_everything():

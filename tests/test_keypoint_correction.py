@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.keypoint_layout import KEYPOINT_INDEX, NUM_KEYPOINTS
-from core.perception.keypoint_correction import (
+from watch_blender.core.keypoint_layout import KEYPOINT_INDEX, NUM_KEYPOINTS
+from watch_blender.core.perception.keypoint_correction import (
     correct_keypoints,
     fit_coefficients,
     load_coefficients,
@@ -63,5 +63,5 @@ def test_frames_without_a_confident_torso_and_missing_points_are_left_alone() ->
 
 def test_the_shipped_table_moves_hips_down_and_apart() -> None:
     coef = load_coefficients()
-    assert coef is not None, "core/assets/keypoint_correction.json is missing: run the fit"
+    assert coef is not None, "watch_blender/core/assets/keypoint_correction.json is missing: run the fit"
     assert coef[LH, 0] > 0 and coef[RH, 0] > 0 and coef[LH, 1] > 0 > coef[RH, 1]

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core import keypoint_layout as kl
-from core.default_body import load_default_body
-from core.geometry import axis_angle_to_matrix, random_rotations
-from core.skeleton import JOINT_INDEX, JOINT_NAMES, MIRROR_INDEX, NUM_JOINTS, forward_kinematics
-from core.skinning import lbs
+from watch_blender.core import keypoint_layout as kl
+from watch_blender.core.default_body import load_default_body
+from watch_blender.core.geometry import axis_angle_to_matrix, random_rotations
+from watch_blender.core.skeleton import JOINT_INDEX, JOINT_NAMES, MIRROR_INDEX, NUM_JOINTS, forward_kinematics
+from watch_blender.core.skinning import lbs
 
 K = kl.KEYPOINT_INDEX
 FLIP_X = np.array([-1.0, 1.0, 1.0])

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.default_body import default_rest_joints
-from core.geometry import axis_angle_to_matrix, random_rotations, rotation_angle
-from core.model.limb_hinges import BENT_DEG, HINGES, hinge_limbs, twist_angle
-from core.skeleton import forward_kinematics
+from watch_blender.core.default_body import default_rest_joints
+from watch_blender.core.geometry import axis_angle_to_matrix, random_rotations, rotation_angle
+from watch_blender.core.model.limb_hinges import BENT_DEG, HINGES, hinge_limbs, twist_angle
+from watch_blender.core.skeleton import forward_kinematics
 
 REST = default_rest_joints()[:22]
 

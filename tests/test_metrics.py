@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from model_helpers import OracleRunner, oracle_outputs
 
-from core.geometry import random_rotations, rot_y
 from evaluation.evaluate import ROWS, Row, evaluate_protocols, evaluate_sequence, format_table
 from training import metrics as M
 from training.synthetic import film, procedural_motion, synthetic_sequence
+from watch_blender.core.geometry import random_rotations, rot_y
 
 
 def _walk(T: int = 250, seed: int = 0) -> np.ndarray:
@@ -153,9 +153,9 @@ def test_local_rotation_error_sees_a_twist_that_joint_positions_do_not() -> None
     """A thigh twisted about its own axis, and the knee turned back so the shin is as it was, leaves
     every joint where it was: the position metrics score 0; LocalRot reports both turns (over the
     21 joints)."""
-    from core.default_body import default_rest_joints
-    from core.geometry import axis_angle_to_matrix
-    from core.skeleton import forward_kinematics
+    from watch_blender.core.default_body import default_rest_joints
+    from watch_blender.core.geometry import axis_angle_to_matrix
+    from watch_blender.core.skeleton import forward_kinematics
 
     rest = default_rest_joints()[:22]
     T = 5

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.errors import InputFormatError
 from training.mocap.asf_amc import load_asf_amc, parse_asf
 from training.mocap.bvh import load_bvh, parse_bvh
 from training.mocap.library import (
@@ -23,6 +22,7 @@ from training.mocap.library import (
     read_index,
 )
 from training.mocap.source import CMU_UNIT_M, read_text
+from watch_blender.core.errors import InputFormatError
 
 DATA = Path(__file__).parent / "data" / "mocap"
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "mocap"

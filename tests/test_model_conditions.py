@@ -6,14 +6,19 @@ import numpy as np
 import pytest
 from model_helpers import OracleRunner, oracle_outputs
 
-from core.errors import InputFormatError
-from core.geometry import rot_y, sixd_to_matrix
-from core.heading import body_angular_velocity
-from core.model.conditions import decoded_to_native, net_times, observations_to_conditions, resample_masked
-from core.model.decoder import decode
-from core.model.output_layout import CONDITION_NAMES
-from core.model.predict import apply_ablation, predict
 from training.synthetic import synthetic_sequence
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.geometry import rot_y, sixd_to_matrix
+from watch_blender.core.heading import body_angular_velocity
+from watch_blender.core.model.conditions import (
+    decoded_to_native,
+    net_times,
+    observations_to_conditions,
+    resample_masked,
+)
+from watch_blender.core.model.decoder import decode
+from watch_blender.core.model.output_layout import CONDITION_NAMES
+from watch_blender.core.model.predict import apply_ablation, predict
 
 
 def _observations(seq: dict[str, np.ndarray], fps: float = 30.0) -> dict:
@@ -82,7 +87,7 @@ def test_outputs_go_back_to_the_native_frame_count() -> None:
 
 
 def test_predict_feeds_result_from_world() -> None:
-    result_mod = pytest.importorskip("core.result")
+    result_mod = pytest.importorskip("watch_blender.core.result")
     seq = synthetic_sequence(60, np.random.default_rng(3), "handheld")
     runner = OracleRunner(oracle_outputs(seq))
     # without the camera fusion: smoothing a shaking camera's exact outputs moves its track by
@@ -133,8 +138,8 @@ def test_ablations_and_bad_observations() -> None:
 def test_the_front_ends_observations_carry_the_camera_cues_to_the_network() -> None:
     """Regression: core.perception's Observations hold the camera on ``.camera``; the conditions
     once read identity rotation and no translation cue from it (every import ran as if static)."""
-    from core.perception.camera_motion import CameraMotion
-    from core.perception.frontend import Observations
+    from watch_blender.core.perception.camera_motion import CameraMotion
+    from watch_blender.core.perception.frontend import Observations
 
     seq = synthetic_sequence(60, np.random.default_rng(3), "follow")
     flat = _observations(seq)
@@ -161,7 +166,7 @@ def test_the_front_ends_observations_carry_the_camera_cues_to_the_network() -> N
 def test_a_variable_frame_rate_is_resampled_on_the_frames_own_times() -> None:
     """10 frames 1/30 s apart, 10 at 1/15 s, 10 at 1/30 s: the network sees the true 30 Hz time
     line (40 frames over 1.3 s), and the motion comes back at each frame's own time."""
-    from core.model.decoder import Decoded
+    from watch_blender.core.model.decoder import Decoded
 
     seq = synthetic_sequence(30, np.random.default_rng(5), "static")
     obs = _observations(seq, fps=22.5)

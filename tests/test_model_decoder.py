@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from model_helpers import oracle_outputs
 
-from core.geometry import rotation_angle
-from core.model.decoder import decode, transl_from_bbox_feature
-from core.model.output_layout import OUTPUT_SIZE, split_outputs
 from training.synthetic import PROTOCOLS, synthetic_sequence
+from watch_blender.core.geometry import rotation_angle
+from watch_blender.core.model.decoder import decode, transl_from_bbox_feature
+from watch_blender.core.model.output_layout import OUTPUT_SIZE, split_outputs
 
 
 def _deg(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -58,7 +58,7 @@ def test_heading_is_integrated_from_the_angular_velocity_not_predicted() -> None
 
 
 def test_translation_from_box_feature_matches_pixels() -> None:
-    from core.cliff import bbox_feature, weak_cam_to_translation
+    from watch_blender.core.cliff import bbox_feature, weak_cam_to_translation
 
     rng = np.random.default_rng(0)
     wc = np.c_[rng.uniform(0.5, 1.5, 20), rng.normal(0, 0.2, (20, 2))]
@@ -100,7 +100,7 @@ def test_frames_without_a_person_hold_translation_and_anchor_the_trajectory() ->
 
 
 def test_smoothing_removes_frame_noise_and_keeps_slow_motion() -> None:
-    from core.model.smoothing import smooth_outputs
+    from watch_blender.core.model.smoothing import smooth_outputs
 
     t = np.arange(300)[:, None]
     slow = np.sin(2 * np.pi * t / 90.0) * np.ones((1, 4))  # a 3 s movement
@@ -116,7 +116,7 @@ def test_smoothing_removes_frame_noise_and_keeps_slow_motion() -> None:
 
 
 def test_the_hampel_filter_removes_a_short_flip_and_keeps_a_step() -> None:
-    from core.model.smoothing import MEDIAN_FRAMES, smooth_outputs
+    from watch_blender.core.model.smoothing import MEDIAN_FRAMES, smooth_outputs
 
     x = np.zeros((120, 2))
     x[60:] = 1.0  # a real change (a turn) stays a change
@@ -128,7 +128,7 @@ def test_the_hampel_filter_removes_a_short_flip_and_keeps_a_step() -> None:
     gauss_only = smooth_outputs(x, median=0)
     assert np.abs(gauss_only[18:27, 0]).max() > 0.2 and MEDIAN_FRAMES > 5
     # values that are not outliers pass the Hampel filter untouched (a running median would not)
-    from core.model.smoothing import hampel
+    from watch_blender.core.model.smoothing import hampel
 
     noise = np.random.default_rng(0).normal(0, 1, (200, 3))
     kept = hampel(noise) == noise

@@ -12,11 +12,11 @@ pytest.importorskip("onnxscript")
 
 from model_helpers import tiny_model_path, tiny_net  # noqa: E402
 
-from core.errors import ModelFileError  # noqa: E402
-from core.model.model_file import load_model  # noqa: E402
-from core.model.onnx_runner import WatchRunner, blend_weights, window_starts  # noqa: E402
-from core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE  # noqa: E402
-from core.window_spec import CONDITIONS  # noqa: E402
+from watch_blender.core.errors import ModelFileError  # noqa: E402
+from watch_blender.core.model.model_file import load_model  # noqa: E402
+from watch_blender.core.model.onnx_runner import WatchRunner, blend_weights, window_starts  # noqa: E402
+from watch_blender.core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE  # noqa: E402
+from watch_blender.core.window_spec import CONDITIONS  # noqa: E402
 
 
 def _conditions(T: int, seed: int = 0, smooth: bool = False) -> dict[str, np.ndarray]:
@@ -96,8 +96,8 @@ def test_very_long_input_runs(runner: WatchRunner) -> None:
 
 
 def test_runner_reports_progress_and_cancels(runner: WatchRunner) -> None:
-    from core.errors import Cancelled
-    from core.progress import CancelToken
+    from watch_blender.core.errors import Cancelled
+    from watch_blender.core.progress import CancelToken
 
     seen = []
     c = _conditions(2000, 3)
@@ -133,10 +133,10 @@ def test_bad_model_files_raise_model_file_error(tmp_path) -> None:  # noqa: ANN0
 
 
 def test_bundled_model_is_valid_and_small() -> None:
-    from core.model.model_file import DEFAULT_MODEL
+    from watch_blender.core.model.model_file import DEFAULT_MODEL
 
     if not DEFAULT_MODEL.is_file():
-        pytest.skip("no bundled model in core/assets")
+        pytest.skip("no bundled model in watch_blender/core/assets")
     m = load_model(threads=1)
     assert m.metadata["format"] == "watch-onnx" and int(m.metadata["trained_steps"]) > 0
     assert DEFAULT_MODEL.stat().st_size < 20e6

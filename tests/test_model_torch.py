@@ -9,15 +9,15 @@ torch = pytest.importorskip("torch")
 
 from model_helpers import oracle_outputs, tiny_net  # noqa: E402
 
-from core.model import decoder as npdec  # noqa: E402
-from core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE, OUTPUT_SLICES  # noqa: E402
-from core.skeleton import forward_kinematics  # noqa: E402
-from core.window_spec import CONDITIONS  # noqa: E402
 from training import decoder_torch as dt  # noqa: E402
 from training.losses import watch_loss  # noqa: E402
 from training.network import apply_rope, rope_tables  # noqa: E402
 from training.synthetic import synthetic_sequence  # noqa: E402
 from training.train import collate, forward  # noqa: E402
+from watch_blender.core.model import decoder as npdec  # noqa: E402
+from watch_blender.core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE, OUTPUT_SLICES  # noqa: E402
+from watch_blender.core.skeleton import forward_kinematics  # noqa: E402
+from watch_blender.core.window_spec import CONDITIONS  # noqa: E402
 
 
 def _batch(n: int = 3, T: int = 48, seed: int = 0) -> dict:
@@ -53,7 +53,7 @@ def test_torch_decoder_equals_numpy_decoder_on_random_outputs() -> None:
 
 def test_torch_fk_equals_numpy_fk() -> None:
     seq = synthetic_sequence(20, np.random.default_rng(1), "follow")
-    from core.geometry import sixd_to_matrix
+    from watch_blender.core.geometry import sixd_to_matrix
 
     local = np.concatenate([seq["R_hw"][:, None], sixd_to_matrix(seq["body_pose"])], 1).astype(np.float64)
     rest = seq["rest_joints"].astype(np.float64)

@@ -54,8 +54,8 @@ def test_training_runs_logs_and_resumes_exactly(tmp_path: Path) -> None:
 
 def test_exported_checkpoint_loads_in_onnxruntime(tmp_path: Path) -> None:
     pytest.importorskip("onnxscript")
-    from core.model.model_file import load_model
     from training import export
+    from watch_blender.core.model.model_file import load_model
 
     T.main(["--config", str(CONFIG), "--fresh", "--max-steps", "1", "--set", "data.source=synthetic",
             "--set", "model.d_model=32", "--set", "model.layers=1", "--set", "data.window=16",

@@ -52,7 +52,7 @@ def test_a_file_missing_a_layer_is_refused(tmp_path: Path) -> None:
 
 def test_the_bundled_model_comes_back_with_the_same_outputs() -> None:
     ort = pytest.importorskip("onnxruntime")
-    path = Path(__file__).resolve().parent.parent / "core" / "assets" / "watch_small.onnx"
+    path = Path(__file__).resolve().parent.parent / "watch_blender" / "core" / "assets" / "watch_small.onnx"
     if not path.is_file():
         pytest.skip("no bundled model")
     from training.export import example_inputs

@@ -13,12 +13,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.frames import camera_blender_to_w, camera_w_to_blender, intrinsics_matrix
-from core.geometry import random_rotations, rot_x, rot_y, rotation_angle
-from core.heading import heading_of, integrate_angular_velocity
-from core.perception.camera_motion import PairTracks, estimate_camera_motion, solve_pair
-from core.perception.camera_sources import from_camera_rotations, from_gyro_csv, static_camera
-from core.perception.video import iter_frames, probe_video
+from watch_blender.core.frames import camera_blender_to_w, camera_w_to_blender, intrinsics_matrix
+from watch_blender.core.geometry import random_rotations, rot_x, rot_y, rotation_angle
+from watch_blender.core.heading import heading_of, integrate_angular_velocity
+from watch_blender.core.perception.camera_motion import PairTracks, estimate_camera_motion, solve_pair
+from watch_blender.core.perception.camera_sources import from_camera_rotations, from_gyro_csv, static_camera
+from watch_blender.core.perception.video import iter_frames, probe_video
 
 W, H = 320, 180
 F = 277.0  # 60 deg horizontal field of view at 320 px
@@ -85,7 +85,7 @@ def _pairs(K, steps, c_steps=None, seed=2):
 
 
 def _solve(pairs, f0, estimate_focal):
-    from core.perception.camera_motion import PairSolver
+    from watch_blender.core.perception.camera_motion import PairSolver
 
     solver = PairSolver(f0, W, H, 1.0, estimate_focal=estimate_focal)
     for p in pairs:
@@ -125,7 +125,7 @@ def test_the_focal_guess_stays_without_rotation_to_measure_it():
 
 
 def test_a_camera_that_starts_turning_late_is_measured_when_it_does(monkeypatch):
-    from core.perception import camera_motion
+    from watch_blender.core.perception import camera_motion
 
     monkeypatch.setattr(camera_motion, "CALIBRATION_PAIRS", 10)
     K_true = intrinsics_matrix(F, W, H)
@@ -139,7 +139,7 @@ def test_a_camera_that_starts_turning_late_is_measured_when_it_does(monkeypatch)
 
 
 def test_a_slightly_translating_camera_keeps_its_rotation_when_the_focal_length_is_known():
-    from core.perception.camera_motion import pair_rng
+    from watch_blender.core.perception.camera_motion import pair_rng
 
     K = intrinsics_matrix(F, W, H)
     # a drifting pan: 0.6 deg and 1 cm of sideways travel per frame, too little parallax for the
@@ -157,7 +157,7 @@ def test_a_slightly_translating_camera_keeps_its_rotation_when_the_focal_length_
 
 
 def test_the_pair_solver_measures_the_focal_length_then_solves_with_it():
-    from core.perception.camera_motion import PairSolver
+    from watch_blender.core.perception.camera_motion import PairSolver
 
     K_true = intrinsics_matrix(F, W, H)
     steps = [rot_y(np.deg2rad(0.5)) @ rot_x(np.deg2rad(0.2 * np.sin(k / 3))) for k in range(30)]
@@ -189,7 +189,7 @@ def test_camera_sources_agree_with_conventions(tmp_path):
     np.testing.assert_allclose(cm.trans_dir[:-1], d, atol=1e-9)
     assert cm.trans_valid.all() and not cm.is_static and cm.source == "camera_track"
 
-    from core.geometry import matrix_to_axis_angle, matrix_to_quat
+    from watch_blender.core.geometry import matrix_to_axis_angle, matrix_to_quat
 
     q = matrix_to_quat(R)
     rows = "\n".join(f"{i},{q[i, 0]},{q[i, 1]},{q[i, 2]},{q[i, 3]}" for i in range(T))
@@ -203,7 +203,7 @@ def test_camera_sources_agree_with_conventions(tmp_path):
     g = from_gyro_csv(tmp_path / "w.csv", T - 1, 30.0, 500.0, first_frame=5)
     assert _rot_err_deg(g.dR, dR).max() < 1e-6
 
-    from core.errors import InputFormatError
+    from watch_blender.core.errors import InputFormatError
 
     with pytest.raises(InputFormatError, match="no row for frames"):
         from_gyro_csv(tmp_path / "w.csv", T, 30.0, 500.0, first_frame=5)

@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.errors import Cancelled, InputFormatError, NoPersonError, PersonIndexError
-from core.frames import intrinsics_matrix, project_points
-from core.geometry import rotation_angle
-from core.keypoint_layout import KEYPOINT_NAMES
-from core.perception.keypoint_files import load_keypoints, to_21
-from core.perception.keypoints_mediapipe import BLAZEPOSE_TO_21, map_blazepose
-from core.perception.person_track import select_person
-from core.progress import CancelToken
+from watch_blender.core.errors import Cancelled, InputFormatError, NoPersonError, PersonIndexError
+from watch_blender.core.frames import intrinsics_matrix, project_points
+from watch_blender.core.geometry import rotation_angle
+from watch_blender.core.keypoint_layout import KEYPOINT_NAMES
+from watch_blender.core.perception.keypoint_files import load_keypoints, to_21
+from watch_blender.core.perception.keypoints_mediapipe import BLAZEPOSE_TO_21, map_blazepose
+from watch_blender.core.perception.person_track import select_person
+from watch_blender.core.progress import CancelToken
 
 W, H, F = 320, 180, 260.0
 T_SEEN, T_GONE = 24, 6
@@ -142,7 +142,7 @@ def body_clip(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def observations(body_clip):
-    from core.perception.frontend import run_frontend
+    from watch_blender.core.perception.frontend import run_frontend
 
     clip, _, _ = body_clip
     calls = []
@@ -198,8 +198,8 @@ def test_world_landmarks_are_in_camera_axes(body_clip, observations):
 @pytest.mark.slow
 @pytest.mark.blender
 def test_frontend_inputs_and_errors(body_clip, tmp_path):
-    from core.perception.camera_sources import static_camera
-    from core.perception.frontend import run_frontend
+    from watch_blender.core.perception.camera_sources import static_camera
+    from watch_blender.core.perception.frontend import run_frontend
 
     clip, gt, _ = body_clip
     T = T_SEEN + T_GONE
@@ -253,7 +253,7 @@ def test_a_small_person_the_whole_frame_misses_is_found_in_a_tile() -> None:
     is too small for it there, and the square tiles of core.perception.blazepose_onnx find them."""
     import cv2
 
-    from core.perception.blazepose_onnx import BlazePoseOnnx
+    from watch_blender.core.perception.blazepose_onnx import BlazePoseOnnx
 
     cap = cv2.VideoCapture(str(Path(__file__).resolve().parents[1] / "samples" / "sample.mp4"))
     cap.set(cv2.CAP_PROP_POS_FRAMES, 100)

@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from core.errors import Cancelled, VideoError
-from core.perception.video import iter_frames, probe_video, resolve_frame_range, rotate_frame
-from core.progress import CancelToken
+from watch_blender.core.errors import Cancelled, VideoError
+from watch_blender.core.perception.video import iter_frames, probe_video, resolve_frame_range, rotate_frame
+from watch_blender.core.progress import CancelToken
 
 
 def _write_clip(path, n=30, fps=25.0, size=(96, 64)):

@@ -16,16 +16,16 @@ import cv2
 import numpy as np
 import pytest
 
-from core.frames import fov_to_focal, intrinsics_matrix, project_points
-from core.keypoint_layout import keypoints_3d
-from core.perception.video import iter_frames
-from core.result import load_result, result_joints_world
-from core.skeleton import forward_kinematics
 from training.render import benchmark
 from training.render.clip_truth import ClipMotion, anchored, at_fps, truth_result
 from training.simulation.cameras import look_at
 from training.simulation.targets import contact_labels
 from training.synthetic import procedural_motion
+from watch_blender.core.frames import fov_to_focal, intrinsics_matrix, project_points
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.perception.video import iter_frames
+from watch_blender.core.result import load_result, result_joints_world
+from watch_blender.core.skeleton import forward_kinematics
 
 W, H, T = 160, 90, 8
 

@@ -8,13 +8,13 @@ import json
 import numpy as np
 import pytest
 
-from core.frames import fov_to_focal
-from core.result import save_result
 from evaluation.evaluate import net_rate_step, score_results
 from training.render.clip_truth import ClipMotion, anchored, truth_result
 from training.simulation import Motion, film_motion
 from training.simulation.cameras import CameraTrack, Intrinsics, look_at
 from training.synthetic import procedural_motion
+from watch_blender.core.frames import fov_to_focal
+from watch_blender.core.result import save_result
 
 W, H = 320, 180
 
@@ -92,8 +92,8 @@ def small_benchmark(tmp_path_factory):
 
 
 def test_the_harness_scores_every_row_on_a_rendered_benchmark(small_benchmark) -> None:
-    from core.model.onnx_runner import WatchRunner
     from evaluation import rendered
+    from watch_blender.core.model.onnx_runner import WatchRunner
 
     table, info = rendered.evaluate_benchmark(str(small_benchmark), WatchRunner(), log=lambda *_: None)
     assert set(table) == {"static", "panning", rendered.ALL_MOVING}
@@ -114,8 +114,8 @@ def test_the_harness_scores_every_row_on_a_rendered_benchmark(small_benchmark) -
 
 
 def test_a_folder_without_a_benchmark_says_how_to_make_one(tmp_path) -> None:
-    from core.errors import InputFormatError
     from evaluation import rendered
+    from watch_blender.core.errors import InputFormatError
 
     with pytest.raises(InputFormatError, match="render the benchmark first"):
         rendered.load_index(str(tmp_path))
@@ -264,14 +264,14 @@ def test_the_fit_recovers_the_simulated_detectors_confidences() -> None:
 
 
 def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets(small_benchmark) -> None:
-    from core.cliff import weak_cam_to_translation
-    from core.heading import yaw_angle
-    from core.model.conditions import observations_to_conditions
-    from core.result import load_result
     from training.detector_windows import detector_window, load_detector_clips
     from training.simulation import SimConfig, sample_window
     from training.synthetic import synthetic_clips
     from training.train import make_sampler
+    from watch_blender.core.cliff import weak_cam_to_translation
+    from watch_blender.core.heading import yaw_angle
+    from watch_blender.core.model.conditions import observations_to_conditions
+    from watch_blender.core.result import load_result
 
     clips = load_detector_clips([str(small_benchmark)], log=lambda *_: None)
     assert [c.name for c in clips] == ["c0_static", "c1_panning"]
@@ -316,8 +316,8 @@ def test_detector_windows_carry_the_front_ends_conditions_and_the_truths_targets
 
 
 def test_camera_fusion_holds_a_tripod_camera_and_keeps_the_body_on_the_picture(small_benchmark) -> None:
-    from core.model.onnx_runner import WatchRunner
     from evaluation import rendered
+    from watch_blender.core.model.onnx_runner import WatchRunner
 
     clip = rendered.load_index(str(small_benchmark))[0]
     assert clip["protocol"] == "static"

@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from known_motion import known_motion, known_result
 
-from core import frames, geometry, result, skeleton
-from core.default_body import default_rest_joints
-from core.errors import ResultFormatError
+from watch_blender.core import frames, geometry, result, skeleton
+from watch_blender.core.default_body import default_rest_joints
+from watch_blender.core.errors import ResultFormatError
 
 
 def test_from_world_fills_amass_keys_in_b():
@@ -87,7 +87,7 @@ def test_save_load_round_trip_keeps_values_and_dtypes(tmp_path):
 
 
 def test_warnings_are_stored_one_a_line_and_round_trip(tmp_path):
-    from core import import_warnings
+    from watch_blender.core import import_warnings
 
     m = known_motion(T=8, seed=3)
     ws = [

@@ -7,15 +7,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core.default_body import default_rest_joints
-from core.frames import W_TO_B
-from core.geometry import axis_angle_to_matrix, rot_x, rotation_angle
-from core.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, forward_kinematics
 from training.mocap.amass_npz import load_amass_npz
 from training.mocap.asf_amc import load_asf_amc
 from training.mocap.bvh import load_bvh
 from training.mocap.retarget import FOOT_JOINTS, GROUPS, retarget, two_bone_middle
 from training.mocap.source import SourceMotion
+from watch_blender.core.default_body import default_rest_joints
+from watch_blender.core.frames import W_TO_B
+from watch_blender.core.geometry import axis_angle_to_matrix, rot_x, rotation_angle
+from watch_blender.core.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS, forward_kinematics
 
 DATA = Path(__file__).parent / "data" / "mocap"
 REST = default_rest_joints()
@@ -150,7 +150,7 @@ def test_amass_npz_rotations_pass_through(tmp_path):
     T = 12
     local = _random_pose(T, rng)
     poses = np.zeros((T, 165))
-    from core.geometry import matrix_to_axis_angle
+    from watch_blender.core.geometry import matrix_to_axis_angle
 
     root_w = rot_x(np.pi)[None] @ local[:, 0]
     local_b = local.copy()

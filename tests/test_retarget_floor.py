@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 from known_motion import known_motion
 
-from core import blender_pose, geometry, result, rig_maps, skeleton, soles
-from core.default_body import default_rest_joints
+from watch_blender.core import blender_pose, geometry, result, rig_maps, skeleton, soles
+from watch_blender.core.default_body import default_rest_joints
 
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="watch_retarget_floor_"))
 bpy = pytest.importorskip("bpy")
 from blender_helpers import fresh_file  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
-from watch_blender import retarget, scene_build  # noqa: E402
+from watch_blender.addon import retarget, scene_build  # noqa: E402
 
 pytestmark = pytest.mark.blender
 J = skeleton.JOINT_INDEX
@@ -431,7 +431,7 @@ def test_ik_maths():
 
 
 def test_operator_reports_the_warning():
-    from operators import registration
+    from watch_blender.operators import registration
 
     registration.register()
     try:

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from known_motion import known_motion
 
-from core import blender_pose, errors, frames, geometry, rig_maps, skeleton
-from core.default_body import default_rest_joints
+from watch_blender.core import blender_pose, errors, frames, geometry, rig_maps, skeleton
+from watch_blender.core.default_body import default_rest_joints
 
 J = skeleton.JOINT_INDEX
 LIMBS = [("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_knee", "right_ankle"),

@@ -5,20 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core import window_spec as spec
-from core.cliff import BOX_SCALE, weak_cam_to_translation
-from core.errors import InputFormatError
-from core.geometry import matrix_to_6d, random_rotations, resample_rotations, rot_x, sixd_to_matrix
-from core.heading import (
-    body_angular_velocity,
-    camera_orientation,
-    decompose_heading,
-    heading_of,
-    integrate_velocity,
-    world_orientation,
-)
-from core.keypoint_layout import keypoints_3d
-from core.skeleton import MIRROR_INDEX, forward_kinematics
 from training.simulation import (
     CAMERA_KIND_NAMES,
     CONTACT_MIRROR,
@@ -41,6 +27,26 @@ from training.synthetic import (
     synthetic_motion,
     upright_facing,
 )
+from watch_blender.core import window_spec as spec
+from watch_blender.core.cliff import BOX_SCALE, weak_cam_to_translation
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.geometry import (
+    matrix_to_6d,
+    random_rotations,
+    resample_rotations,
+    rot_x,
+    sixd_to_matrix,
+)
+from watch_blender.core.heading import (
+    body_angular_velocity,
+    camera_orientation,
+    decompose_heading,
+    heading_of,
+    integrate_velocity,
+    world_orientation,
+)
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.skeleton import MIRROR_INDEX, forward_kinematics
 
 F = np.diag([-1.0, 1.0, 1.0])
 # keypoints 5..16 (shoulders .. ankles) sit on these joints
@@ -422,10 +428,10 @@ def test_correlated_keypoint_noise_lasts_as_long_as_configured():
 
 
 def test_front_back_flips_come_as_often_as_configured_by_view_and_mirror_both_cues():
-    from core.geometry import rot_y
-    from core.keypoint_layout import MIRROR
     from training.simulation.cameras import Intrinsics
     from training.simulation.observations import detect_keypoints, facing_flips, lm3d_cue, view_angle
+    from watch_blender.core.geometry import rot_y
+    from watch_blender.core.keypoint_layout import MIRROR
 
     # the body faces W's +Z; a camera looking down +Z sees its back, one turned about Y its face
     body, cam = np.eye(3)[None], np.eye(3)[None]

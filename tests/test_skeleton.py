@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from core import geometry, skeleton
+from watch_blender.core import geometry, skeleton
 
 
 def test_names_and_parents_follow_design():

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 from model_helpers import oracle_outputs
 
-from core.geometry import axis_angle_to_matrix
-from core.model.decoder import decode
-from core.model.predict import parallax_measured
-from core.model.trajectory_fusion import fuse_trajectories
 from training.synthetic import synthetic_sequence
+from watch_blender.core.geometry import axis_angle_to_matrix
+from watch_blender.core.model.decoder import decode
+from watch_blender.core.model.predict import parallax_measured
+from watch_blender.core.model.trajectory_fusion import fuse_trajectories
 
 
 def _scene(T: int, seed: int) -> dict[str, np.ndarray]:
@@ -50,8 +50,8 @@ def test_a_drifting_body_in_front_of_a_standing_camera_is_pulled_back_onto_the_p
 
 
 def test_only_a_measured_translation_cue_can_hold_the_camera() -> None:
-    from core.perception.camera_motion import static_motion
-    from core.perception.camera_sources import from_camera_rotations
+    from watch_blender.core.perception.camera_motion import static_motion
+    from watch_blender.core.perception.camera_sources import from_camera_rotations
 
     T = 10
     eye = np.tile(np.eye(3), (T, 1, 1))

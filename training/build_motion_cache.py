@@ -10,7 +10,7 @@ import argparse
 import sys
 import time
 
-from core.errors import WatchError
+from watch_blender.core.errors import WatchError
 
 from .mocap.library import SPLITS, TEST_SUBJECTS, VAL_SUBJECTS, build_motion_cache
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import torch
 
-from core.model.output_layout import split_outputs
-from core.skeleton import PARENTS
+from watch_blender.core.model.output_layout import split_outputs
+from watch_blender.core.skeleton import PARENTS
 
 _EPS = 1e-8
 

@@ -19,11 +19,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from core.errors import InputFormatError
-from core.keypoint_layout import keypoints_3d
-from core.model.conditions import observations_to_conditions
-from core.result import Result, load_result
-from core.skeleton import forward_kinematics
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.model.conditions import observations_to_conditions
+from watch_blender.core.result import Result, load_result
+from watch_blender.core.skeleton import forward_kinematics
 
 from .observation_cache import observe_clip
 from .render.benchmark import load_index

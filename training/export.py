@@ -15,9 +15,9 @@ from pathlib import Path
 
 import torch
 
-from core.model.model_file import FORMAT_NAME, FORMAT_VERSION, INPUT_NAMES, OUTPUT_NAME
-from core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE
-from core.window_spec import CONDITIONS
+from watch_blender.core.model.model_file import FORMAT_NAME, FORMAT_VERSION, INPUT_NAMES, OUTPUT_NAME
+from watch_blender.core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE
+from watch_blender.core.window_spec import CONDITIONS
 
 from .network import NetConfig, WatchNet
 

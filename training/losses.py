@@ -25,8 +25,8 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from core.cliff import MIN_DEPTH
-from core.model.output_layout import CONTACT_JOINTS, OUTPUT_SLICES, split_outputs
+from watch_blender.core.cliff import MIN_DEPTH
+from watch_blender.core.model.output_layout import CONTACT_JOINTS, OUTPUT_SLICES, split_outputs
 
 from . import decoder_torch as dt
 from .network import output_stats

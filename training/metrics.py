@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.geometry import rotation_angle
-from core.window_spec import NET_FPS
+from watch_blender.core.geometry import rotation_angle
+from watch_blender.core.window_spec import NET_FPS
 
 HIPS = (1, 2)
 FOOT_JOINTS = (7, 8, 10, 11)

@@ -14,8 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE, OUTPUT_SLICES
-from core.window_spec import NUM_KP, condition_size
+from watch_blender.core.model.output_layout import CONDITION_NAMES, OUTPUT_SIZE, OUTPUT_SLICES
+from watch_blender.core.window_spec import NUM_KP, condition_size
 
 # Fixed affine of the raw output space: output = mean + std * head. L_simple divides errors by std,
 # so every target contributes on a comparable scale (metres-per-frame velocities are ~0.05).

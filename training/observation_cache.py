@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
-from core.errors import NoPersonError
-from core.import_options import ImportOptions
+from watch_blender.core.errors import NoPersonError
+from watch_blender.core.import_options import ImportOptions
 
 
 def observations_to_arrays(o) -> dict[str, np.ndarray]:
@@ -34,7 +34,7 @@ def cached_observations(
         with np.load(cache, allow_pickle=False) as z:
             obs = {k: z[k] for k in z.files}
         return obs, float(obs.pop("seconds"))
-    from core.pipeline import observe
+    from watch_blender.core.pipeline import observe
 
     t0 = time.perf_counter()
     try:

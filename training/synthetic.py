@@ -15,10 +15,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from core import default_body
-from core.cliff import bbox_feature, box_from_keypoints, normalize_keypoints, translation_to_weak_cam
-from core.geometry import axis_angle_to_matrix, matrix_to_6d, rot_x, rot_y, rot_z
-from core.heading import (
+from watch_blender.core import default_body
+from watch_blender.core.cliff import (
+    bbox_feature,
+    box_from_keypoints,
+    normalize_keypoints,
+    translation_to_weak_cam,
+)
+from watch_blender.core.geometry import axis_angle_to_matrix, matrix_to_6d, rot_x, rot_y, rot_z
+from watch_blender.core.heading import (
     body_angular_velocity,
     heading_of,
     heading_rates,
@@ -26,10 +31,10 @@ from core.heading import (
     strip_yaw,
     yaw_angle,
 )
-from core.keypoint_layout import keypoints_3d
-from core.model.output_layout import CONTACT_JOINTS
-from core.skeleton import forward_kinematics
-from core.window_spec import NET_FPS, OUTPUTS
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.model.output_layout import CONTACT_JOINTS
+from watch_blender.core.skeleton import forward_kinematics
+from watch_blender.core.window_spec import NET_FPS, OUTPUTS
 
 from .simulation.cameras import band_noise
 from .simulation.motion import Motion

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from core.model.output_layout import CONDITION_NAMES
+from watch_blender.core.model.output_layout import CONDITION_NAMES
 
 from . import decoder_torch as dt
 from .losses import LossWeights, watch_loss

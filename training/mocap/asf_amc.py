@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.errors import InputFormatError
+from watch_blender.core.errors import InputFormatError
 
 from .source import CMU_UNIT_M, SourceMotion, read_text
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from core.skeleton import forward_kinematics
+from watch_blender.core.skeleton import forward_kinematics
 
 
 @dataclass

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from core.errors import InputFormatError
+from watch_blender.core.errors import InputFormatError
 
 # SMPL-X joints with a direct partner: (name, left template); "{s}" is the side letter/word.
 _LIMBS = ("hip", "knee", "ankle", "foot", "shoulder", "elbow", "wrist")

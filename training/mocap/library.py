@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from core.errors import InputFormatError
-from core.geometry import matrix_to_quat, quat_continuous, quat_to_matrix
-from core.progress import CancelToken, ProgressFn, no_progress
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.geometry import matrix_to_quat, quat_continuous, quat_to_matrix
+from watch_blender.core.progress import CancelToken, ProgressFn, no_progress
 
 from .amass_npz import find_amass_files, load_amass_npz
 from .asf_amc import load_asf_amc
@@ -178,7 +178,7 @@ def _split_of(subject: int, val_subjects: frozenset[int], test_subjects: frozens
 
 def group_errors(joint_error: np.ndarray) -> dict[str, float]:
     """Mean error (m) per joint group of :data:`training.mocap.retarget.GROUPS`."""
-    from core.skeleton import JOINT_INDEX
+    from watch_blender.core.skeleton import JOINT_INDEX
 
     return {g: float(np.mean([joint_error[JOINT_INDEX[n]] for n in names])) for g, names in GROUPS.items()}
 
@@ -304,7 +304,7 @@ def build_motion_cache(
 
     workers: processes (2 is right on the shared 2-core machine; 1 runs in this process).
     """
-    from core.default_body import default_rest_joints
+    from watch_blender.core.default_body import default_rest_joints
 
     cancel = cancel or CancelToken()
     sources = discover_sources(data_dir)
@@ -387,7 +387,7 @@ def load_motion_cache(
     if split not in (*SPLITS, "all"):
         raise InputFormatError(f"Unknown split {split!r}; use 'train', 'val', 'test' or 'all'.")
     if data_dir is not None:
-        from core.default_body import default_rest_joints
+        from watch_blender.core.default_body import default_rest_joints
 
         path = Path(cache_dir) / INDEX_NAME
         fresh = path.is_file() and json.loads(path.read_text()).get("stamp") == rest_stamp(

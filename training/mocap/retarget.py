@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.errors import InputFormatError
-from core.frames import B_TO_W
-from core.geometry import axis_angle_to_matrix, resample_linear, resample_rotations
-from core.skeleton import (
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.frames import B_TO_W
+from watch_blender.core.geometry import axis_angle_to_matrix, resample_linear, resample_rotations
+from watch_blender.core.skeleton import (
     JOINT_INDEX,
     NUM_BODY_JOINTS,
     PARENTS,
@@ -448,7 +448,7 @@ def retarget(
     the joint map (default: detected from the names); body_scale: force a scale instead of fitting.
     """
     if default_rest is None:
-        from core.default_body import default_rest_joints
+        from watch_blender.core.default_body import default_rest_joints
 
         default_rest = default_rest_joints()
     default_rest = np.asarray(default_rest, dtype=np.float64)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.errors import InputFormatError
+from watch_blender.core.errors import InputFormatError
 
 # CMU/Acclaim "length 0.45": lengths are in (1/0.45) inch; CMU's FAQ conversion to metres.
 CMU_UNIT_M = (1.0 / 0.45) * 2.54 / 100.0

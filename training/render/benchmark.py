@@ -25,10 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.errors import InputFormatError
-from core.frames import fov_to_focal
-from core.progress import CancelToken, ProgressFn, no_progress, scaled
-from core.result import load_result
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.frames import fov_to_focal
+from watch_blender.core.progress import CancelToken, ProgressFn, no_progress, scaled
+from watch_blender.core.result import load_result
 
 from ..simulation.cameras import CAMERA_KINDS, CameraTrack, Intrinsics, add_shake
 from ..simulation.config import SimConfig

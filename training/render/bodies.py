@@ -6,11 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.default_body import load_default_body
-from core.geometry import rot_x, rot_y, rot_z
-from core.keypoint_layout import keypoints_3d
-from core.skeleton import JOINT_INDEX, NUM_JOINTS, forward_kinematics
-from core.skinning import lbs
+from watch_blender.core.default_body import load_default_body
+from watch_blender.core.geometry import rot_x, rot_y, rot_z
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.skeleton import JOINT_INDEX, NUM_JOINTS, forward_kinematics
+from watch_blender.core.skinning import lbs
 
 
 @dataclass

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.geometry import rot_x, rot_y, rot_z
+from watch_blender.core.geometry import rot_x, rot_y, rot_z
 
 
 def _compose(

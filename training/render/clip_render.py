@@ -2,10 +2,10 @@
 own SMPL-X armature, on a textured ground inside textured walls, filmed by a known camera, to an
 H.264 .mp4; the ground truth is saved beside it as a Result .npz (``<stem>_truth.npz``).
 
-The scene is the one the add-on builds from a Result (watch_blender.scene_build.build_scene with
+The scene is the one the add-on builds from a Result (watch_blender.addon.scene_build.build_scene with
 the DEFAULT mesh: armature, Armature-modifier skin, keyframed camera), so the pixels and the truth
 come from the same arrays. What this module adds: clothes and skin colours per body part, the
-ground and backdrop, lighting, and the video output. bpy (and watch_blender) are imported inside
+ground and backdrop, lighting, and the video output. bpy (and watch_blender.addon) are imported inside
 functions only. Workbench (needs libegl1; software GL here) renders 640x360 at ~3-11 frames/s and
 1280x720 at ~1-2 frames/s on the shared 2-core machine with antialiasing off; Cycles (CPU, few
 samples) is the slow, more photographic option. A render cannot be cancelled half-way (Blender's
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.errors import Cancelled, InputFormatError
-from core.progress import CancelToken, ProgressFn, no_progress
-from core.result import Result, save_result
-from core.skeleton import JOINT_INDEX, NUM_JOINTS
+from watch_blender.core.errors import Cancelled, InputFormatError
+from watch_blender.core.progress import CancelToken, ProgressFn, no_progress
+from watch_blender.core.result import Result, save_result
+from watch_blender.core.skeleton import JOINT_INDEX, NUM_JOINTS
 
 from .clip_truth import ClipMotion, anchored, at_fps, truth_result
 from .scene import new_image, textured_material
@@ -151,7 +151,7 @@ def face_parts(look: Look) -> np.ndarray:
     A triangle takes the body part of the joint that carries most of its skin weight; the hair is
     the head's skin above the eyes and at the back of the head.
     """
-    from core.default_body import load_default_body
+    from watch_blender.core.default_body import load_default_body
 
     b = load_default_body()
     F = len(b.faces)
@@ -215,7 +215,7 @@ def _muted_texture(look: Look, seed: int, size: int) -> np.ndarray:
 
 
 def _plane(bpy, name: str, corners_w: np.ndarray, uv: np.ndarray, material, collection):
-    from core.frames import points_w_to_b
+    from watch_blender.core.frames import points_w_to_b
 
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(points_w_to_b(corners_w).tolist(), [], [(0, 1, 2, 3)])
@@ -338,7 +338,7 @@ def render_result(
     """
     import bpy
 
-    from watch_blender.scene_build import build_scene
+    from watch_blender.addon.scene_build import build_scene
 
     look = look or Look()
     settings = settings or RenderSettings()

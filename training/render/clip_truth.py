@@ -14,12 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.default_body import default_rest_joints
-from core.frames import intrinsics_matrix, project_points
-from core.geometry import resample_linear, resample_rotations
-from core.keypoint_layout import keypoints_3d
-from core.result import Result, result_from_world
-from core.skeleton import NUM_BODY_JOINTS, forward_kinematics
+from watch_blender.core.default_body import default_rest_joints
+from watch_blender.core.frames import intrinsics_matrix, project_points
+from watch_blender.core.geometry import resample_linear, resample_rotations
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.result import Result, result_from_world
+from watch_blender.core.skeleton import NUM_BODY_JOINTS, forward_kinematics
 
 from ..simulation.cameras import anchor_of, reanchor_points, reanchor_rotations
 from ..simulation.targets import contact_labels

@@ -16,7 +16,12 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from core.frames import DEFAULT_SENSOR_WIDTH_MM, camera_w_to_blender, focal_to_lens, points_w_to_b
+from watch_blender.core.frames import (
+    DEFAULT_SENSOR_WIDTH_MM,
+    camera_w_to_blender,
+    focal_to_lens,
+    points_w_to_b,
+)
 
 from .textures import flat_texture, tracking_texture
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.geometry import (
+from watch_blender.core.geometry import (
     matrix_to_quat,
     quat_continuous,
     quat_to_matrix,
@@ -14,7 +14,7 @@ from core.geometry import (
     rot_y,
     slerp_quat,
 )
-from core.skeleton import MIRROR_INDEX, NUM_BODY_JOINTS
+from watch_blender.core.skeleton import MIRROR_INDEX, NUM_BODY_JOINTS
 
 from .config import SimConfig
 from .motion import Motion, MotionClip, clip_fps

@@ -16,9 +16,9 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import lfilter
 
-from core.frames import fov_to_focal, intrinsics_matrix
-from core.geometry import axis_angle_to_matrix, rot_x, rot_y, rot_z
-from core.heading import heading_of
+from watch_blender.core.frames import fov_to_focal, intrinsics_matrix
+from watch_blender.core.geometry import axis_angle_to_matrix, rot_x, rot_y, rot_z
+from watch_blender.core.heading import heading_of
 
 from .config import SimConfig
 

@@ -14,8 +14,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from core.errors import InputFormatError
-from core.skeleton import NUM_BODY_JOINTS
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.skeleton import NUM_BODY_JOINTS
 
 
 class MotionClip(Protocol):

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.cliff import box_from_keypoints
-from core.frames import project_points
-from core.geometry import axis_angle_to_matrix, matrix_to_6d
-from core.heading import body_angular_velocity
-from core.keypoint_layout import MIRROR, depth_mirrored, hip_centred
+from watch_blender.core.cliff import box_from_keypoints
+from watch_blender.core.frames import project_points
+from watch_blender.core.geometry import axis_angle_to_matrix, matrix_to_6d
+from watch_blender.core.heading import body_angular_velocity
+from watch_blender.core.keypoint_layout import MIRROR, depth_mirrored, hip_centred
 
 from .cameras import Intrinsics, ar1_noise, band_noise
 from .config import SimConfig

@@ -5,9 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.cliff import translation_to_weak_cam
-from core.geometry import matrix_to_6d
-from core.heading import body_angular_velocity, heading_rates, local_velocity, strip_yaw, yaw_angle
+from watch_blender.core.cliff import translation_to_weak_cam
+from watch_blender.core.geometry import matrix_to_6d
+from watch_blender.core.heading import (
+    body_angular_velocity,
+    heading_rates,
+    local_velocity,
+    strip_yaw,
+    yaw_angle,
+)
 
 # left_ankle, left_foot, right_ankle, right_foot, left_wrist, right_wrist (DESIGN.md order)
 CONTACT_JOINTS = np.array([7, 10, 8, 11, 20, 21])

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
-from core import window_spec as spec
+from watch_blender.core import window_spec as spec
 
 from .config import SimConfig
 from .motion import MotionClip

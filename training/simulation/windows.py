@@ -12,12 +12,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from core import window_spec as spec
-from core.cliff import bbox_feature, normalize_keypoints
-from core.errors import InputFormatError
-from core.geometry import matrix_to_6d
-from core.keypoint_layout import keypoints_3d
-from core.skeleton import forward_kinematics
+from watch_blender.core import window_spec as spec
+from watch_blender.core.cliff import bbox_feature, normalize_keypoints
+from watch_blender.core.errors import InputFormatError
+from watch_blender.core.geometry import matrix_to_6d
+from watch_blender.core.keypoint_layout import keypoints_3d
+from watch_blender.core.skeleton import forward_kinematics
 
 from .augment import augment_motion, clip_quaternions, sample_cut
 from .cameras import (

@@ -1,6 +1,6 @@
 """The Python API: one call per job, the same ones the CLI command and the operators use.
 
-    from watch_blender import api            # or bl_ext.user_default.watch_blender.watch_blender.api
+    from watch_blender.addon import api      # or bl_ext.user_default.watch_blender.addon.api
     info = api.import_video("clip.mp4", out="clip.blend", fov_deg=60)
     info = api.import_result("clip_result.npz", video_path="clip.mp4", out="clip.blend", render="clip.png")
 
@@ -15,10 +15,10 @@ import time
 
 import bpy
 
+from ..core import errors, frames, progress
+from ..core import import_options as options_mod
+from ..core import result as result_io
 from . import blender_output, export, import_summary, job_runner, outputs, preferences, scene_build
-from ._core import core_module, errors, frames, progress
-from ._core import import_options as options_mod
-from ._core import result as result_io
 
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".mts", ".wmv")
 PREVIEW_MAX_WIDTH = 320
@@ -75,7 +75,9 @@ def _finish(built, result, t0, timings, *, out, render, plan, progress_fn, resul
 
 def import_warnings(result: result_io.Result) -> list[str]:
     """What the user should know about an import's quality (core.import_warnings)."""
-    return core_module("import_warnings").warnings_of(result)
+    from ..core import import_warnings
+
+    return import_warnings.warnings_of(result)
 
 
 def _plan_outputs(plan: outputs.Outputs, **paths) -> dict:
@@ -120,11 +122,11 @@ def import_result(
     file of that name beside the .npz). out: save the .blend there. render: write a low-resolution
     Workbench preview PNG there (adds the default body mesh if ``mesh`` is 'NONE', since armatures
     do not render). export_bvh / export_fbx: also write the armature's motion there
-    (watch_blender.export; bvh_up 'Y' for the usual Y-up BVH axes). camera_source and seconds_before (time already spent, e.g. in the
-    pipeline) go into the import's summary (watch_blender.import_summary), and so does saved_as,
+    (addon.export; bvh_up 'Y' for the usual Y-up BVH axes). camera_source and seconds_before (time already spent, e.g. in the
+    pipeline) go into the import's summary (addon.import_summary), and so does saved_as,
     the .npz that holds ``result`` when it is given as a Result.
 
-    Every output path is checked before anything else (watch_blender.outputs): a folder, a wrong
+    Every output path is checked before anything else (addon.outputs): a folder, a wrong
     extension or an unwritable place fails at once; the files are written to temporaries and moved
     into place only when all of them were written, so a failure or a cancel writes nothing.
     ``info['warnings']`` lists what the user should know about the import's quality.
@@ -202,7 +204,9 @@ def analyse_video(
     cancel: progress.CancelToken | None = None,
 ) -> result_io.Result:
     """Video -> Result with the pipeline (no bpy involved; safe in a worker thread)."""
-    core_module("safe_paths").check_local_file(path, "video file", errors.VideoError)
+    from ..core import safe_paths
+
+    safe_paths.check_local_file(path, "video file", errors.VideoError)
     return job_runner.run_pipeline(path, options.validate(), progress_fn, cancel or progress.CancelToken())
 
 

@@ -7,7 +7,7 @@ In background mode Blender prints, from C, to the process's stdout and stderr:
   prints this line before one is accepted. A render that really fails raises an error of its own.
 - ``Saved: '<temporary>.png'``, ``Time: ...`` and a blank line (stdout) after a render, and
   ``Info: Saved copy as "<temporary>.blend"`` after a save: the names are the temporaries that
-  watch_blender.outputs moves into place, not the files the user asked for (the command prints those).
+  addon.outputs moves into place, not the files the user asked for (the command prints those).
 
 :func:`filtered` points the file descriptors at temporary files (and ``sys.stdout`` / ``sys.stderr``,
 where an operator's reports go, at buffers) while a call runs, and writes every other line back

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ._core import blender_pose, core_module, skeleton
+from ..core import blender_pose, skeleton
 
 
 @dataclass
@@ -32,7 +32,9 @@ class BodyArrays:
 
 def default_body_arrays(body_scale: float) -> BodyArrays:
     """The bundled default body, scaled about the origin (soles stay on y = 0)."""
-    b = core_module("default_body").load_default_body()
+    from ..core import default_body
+
+    b = default_body.load_default_body()
     s = float(body_scale)
     return BodyArrays(
         vertices=b.vertices * s,
@@ -48,7 +50,9 @@ def default_body_arrays(body_scale: float) -> BodyArrays:
 def smplx_body_arrays(model_path: str, betas: np.ndarray, max_influences: int = 4) -> BodyArrays:
     """An SMPL-X body with shape ``betas`` from the user's model file, lifted so its soles are on y = 0
     (the default skeleton's convention). Raises core.errors.ModelFileError for a bad file."""
-    model = core_module("body_model").load_smplx_model(model_path)
+    from ..core import body_model
+
+    model = body_model.load_smplx_model(model_path)
     verts = model.shaped_vertices(betas)
     joints = model.rest_joints(betas)
     lift = np.array([0.0, -verts[:, 1].min(), 0.0])

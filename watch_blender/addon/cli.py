@@ -1,4 +1,4 @@
-"""The 'watch' command line: ``blender -b --command watch ...`` or ``python -m watch_blender.cli ...``.
+"""The 'watch' command line: ``blender -b --command watch ...`` or ``python -m watch_blender ...``.
 
     watch import clip.mp4 --out scene.blend [--frames A:B] [--fov 60 | --focal PX] [--camera static]
                           [--mesh default] [--render preview.png] [--result r.npz] [--save-result r.npz]
@@ -25,9 +25,9 @@ import signal
 import sys
 import threading
 
+from ..core import errors, import_options, progress
+from ..core import result as result_io
 from . import api, outputs
-from ._core import errors, import_options, progress
-from ._core import result as result_io
 from .job_runner import ProgressPrinter
 
 EXIT_CANCELLED = 130  # as a shell reports a command stopped by SIGINT

@@ -16,7 +16,7 @@
   camera, each with its animation baked to one take; FBX's usual -Z forward / Y up, no leaf bones.
   Keys are written so that Blender's FBX importer with its default settings (animation offset 1)
   puts them on frames 1..N again, the frames of the import.
-- Result (.npz): the Result behind the import (watch_blender.import_summary keeps it).
+- Result (.npz): the Result behind the import (addon.import_summary keeps it).
 
 The bundled exporters are enabled with addon_utils when they are not (factory settings of the
 bpy module, a user who disabled them). Exports never change the scene: selection, active object,
@@ -31,9 +31,9 @@ from contextlib import contextmanager
 import bpy
 import numpy as np
 
+from ..core import errors
+from ..core import result as result_io
 from . import import_summary
-from ._core import errors
-from ._core import result as result_io
 
 EXPORTERS = {"bvh": ("io_anim_bvh", "export_anim", "bvh"), "fbx": ("io_scene_fbx", "export_scene", "fbx")}
 

@@ -15,8 +15,7 @@ from __future__ import annotations
 
 import bpy
 
-from ._core import core_module
-from ._core import result as result_io
+from ..core import result as result_io
 
 SCENE_KEY = "watch_last_import"
 _KEYS = ("frames", "fps", "seconds", "person_ratio", "camera_motion", "camera_source", "warnings")
@@ -52,7 +51,9 @@ def store(
     collection["watch_camera"] = camera.name
     if result_path:
         collection["watch_result_path"] = bpy.path.abspath(result_path)
-    warnings = core_module("import_warnings").warnings_of(result)
+    from ..core import import_warnings
+
+    warnings = import_warnings.warnings_of(result)
     collection["watch_warnings"] = "\n".join(warnings)
     (scene or bpy.context.scene)[SCENE_KEY] = collection.name
     remember_result(collection, result)

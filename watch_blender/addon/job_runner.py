@@ -13,8 +13,8 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
-from ._core import core_module, errors, progress
-from ._core import import_options as options_mod
+from ..core import errors, progress
+from ..core import import_options as options_mod
 
 Work = Callable[[progress.ProgressFn, progress.CancelToken], Any]
 
@@ -26,13 +26,15 @@ def run_pipeline(video_path: str, options: options_mod.ImportOptions, progress_f
 
     ``threads`` go to onnxruntime (the network's session) and OpenCV (restored afterwards).
     """
-    pipeline = core_module("pipeline")
+    from ..core import ort_quiet, pipeline
+    from ..core.model import model_file
+
     threads = int(options.threads or 0)
     model_path = options.model_path
     model = None
-    core_module("ort_quiet").import_onnxruntime()  # no '.ses' file left in the temp folder
+    ort_quiet.import_onnxruntime()  # no '.ses' file left in the temp folder
     if threads or model_path:
-        model = core_module("model.model_file").load_model(model_path, threads=threads)
+        model = model_file.load_model(model_path, threads=threads)
     import cv2
 
     cv_threads = cv2.getNumThreads()

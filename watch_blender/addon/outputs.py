@@ -25,11 +25,13 @@ import os
 import stat
 import uuid
 
-from ._core import core_module, errors, progress
+from ..core import errors, progress
 
 
 def _safe():
-    return core_module("safe_paths")
+    from ..core import safe_paths
+
+    return safe_paths
 
 
 def check_output_path(path: str | os.PathLike, exts: tuple[str, ...], what: str) -> str:

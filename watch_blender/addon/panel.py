@@ -1,7 +1,7 @@
 """The sidebar panel (View3D > Sidebar > WATCH): import, the latest import's summary, export, retarget.
 
 The summary is read from the import's collection
-(watch_blender.import_summary), so it is still there after saving and reopening the file.
+(addon.import_summary), so it is still there after saving and reopening the file.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Add-on preferences: the user's SMPL-X model file, import defaults, CPU threads, first-run checks.
 
 The preferences live under the add-on's module name (the extension's package, e.g.
-``bl_ext.user_default.watch_blender``); when watch_blender is used outside an installed add-on
-(tests, ``python -m watch_blender.cli``) there are none and the getters return defaults.
+``bl_ext.user_default.watch_blender``); when the package is used outside an installed add-on
+(tests, ``python -m watch_blender``) there are none and the getters return defaults.
 
 The SMPL-X file is checked when it is chosen (core.body_model.load_smplx_model): the result is
 kept in ``smplx_status`` and shown under the path, so a wrong file (SMPL, SMPL+H, a renamed
@@ -16,10 +16,10 @@ import os
 
 import bpy
 
-from ._core import core_module
+from ..core import import_options
 
-# watch_blender's parent package is the add-on ('' when watch_blender is imported top-level)
-ADDON_NAME = __package__.rpartition(".")[0] or "watch_blender"
+# addon's parent package is the add-on: watch_blender in tests, bl_ext.<repo>.watch_blender installed
+ADDON_NAME = __package__.rpartition(".")[0]
 
 MESH_ITEMS = [
     ("NONE", "None", "Armature only"),
@@ -27,7 +27,7 @@ MESH_ITEMS = [
     ("SMPLX", "SMPL-X", "An SMPL-X body from the model file set in the preferences"),
 ]
 # the one set of defaults (core.import_options.ImportOptions): preferences, operators, CLI and API read it
-_DEFAULTS = core_module("import_options").ImportOptions
+_DEFAULTS = import_options.ImportOptions
 DEFAULT_MESH = _DEFAULTS.mesh
 DEFAULT_CAMERA_MOTION = _DEFAULTS.camera_motion
 DEFAULT_FOOT_LOCK = _DEFAULTS.foot_lock
@@ -49,9 +49,10 @@ def check_smplx_file(path: str) -> str:
     path = bpy.path.abspath(path)
     if not os.path.isfile(path):
         return f"SMPL-X model file not found: '{path}'. Choose SMPLX_NEUTRAL.npz (or MALE/FEMALE) from smpl-x.is.tue.mpg.de."
-    errors = core_module("errors")
+    from ..core import body_model, errors
+
     try:
-        model = core_module("body_model").load_smplx_model(path)
+        model = body_model.load_smplx_model(path)
     except errors.ModelFileError as e:
         return str(e)
     return f"{OK_PREFIX}SMPL-X model with {model.v_template.shape[0]} vertices"
@@ -63,7 +64,9 @@ def _smplx_changed(self, context) -> None:
 
 def first_run_checks() -> list[tuple[bool, str]]:
     """(ok, message) for what an import needs: the bundled network and the keypoint detector."""
-    model = core_module("model.model_file").DEFAULT_MODEL
+    from ..core.model import model_file
+
+    model = model_file.DEFAULT_MODEL
     checks = [
         (os.path.isfile(model), "WATCH network found" if os.path.isfile(model)
          else f"The bundled WATCH network is missing ({os.path.basename(model)}): reinstall the add-on"),

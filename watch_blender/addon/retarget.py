@@ -2,7 +2,7 @@
 
 Thin by design: the maths is core.rig_maps (numpy). This module reads the source's F-curves
 (quaternion and location channels, evaluated with numpy where all keys are linear), reads both
-rigs' rest bones, and writes the target's action with watch_blender.animation_keys.ActionWriter.
+rigs' rest bones, and writes the target's action with addon.animation_keys.ActionWriter.
 
 Two bake paths:
 - 'FK' (fast): the target's pose follows Blender's bone rule with no constraints; everything is
@@ -24,14 +24,8 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
-from ._core import core_module, errors, progress, skeleton
+from ..core import blender_pose, errors, geometry, keypoint_layout, progress, rig_maps, skeleton, soles
 from .animation_keys import ActionWriter
-
-rig_maps = core_module("rig_maps")
-geometry = core_module("geometry")
-soles = core_module("soles")
-keypoint_layout = core_module("keypoint_layout")
-blender_pose = core_module("blender_pose")
 
 MAP_PROPERTY = "watch_retarget_map"  # JSON {"map": name, "bones": {smplx_joint: target_bone}} on the target
 CONTACT_PROPS = ("watch_contact_left_ankle", "watch_contact_left_foot", "watch_contact_right_ankle",

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 import bpy
 import numpy as np
 
+from ..core import blender_pose, errors, frames, geometry, progress, skeleton
+from ..core import result as result_io
 from . import body_mesh
-from ._core import blender_pose, core_module, errors, frames, geometry, progress, skeleton
-from ._core import result as result_io
 from .animation_keys import ActionWriter
 
 SENSOR_WIDTH_MM = frames.DEFAULT_SENSOR_WIDTH_MM
@@ -106,7 +106,8 @@ def resolve_video(
     when none is found (the scene is built without a plate). A ``source`` is untrusted (it comes
     from the file): it is used only if it is an existing regular local file that decodes as video,
     never a network (UNC) path or URL (core.safe_paths)."""
-    safe = core_module("safe_paths")
+    from ..core import safe_paths as safe
+
     if video_path:
         return safe.check_local_video(video_path)
     beside = None
@@ -128,7 +129,9 @@ def body_rest_joints(result: result_io.Result, mesh: str, smplx_model_path: str 
     if mesh == "DEFAULT":
         body = body_mesh.default_body_arrays(result.body_scale)
         return body.rest_joints, body
-    rest = core_module("default_body").default_rest_joints() * float(result.body_scale)
+    from ..core import default_body
+
+    rest = default_body.default_rest_joints() * float(result.body_scale)
     return rest, None
 
 

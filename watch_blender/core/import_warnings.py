@@ -6,7 +6,7 @@ was taken), keypoints that fell outside the picture and were dropped. :func:`war
 the Result itself shows: the person found on fewer than half of the frames, keypoints outside the
 image. The pipeline's are stored in the Result's ``warnings`` key (one a line), so a Result read
 back from its .npz has them too; :func:`attach` adds more for the session only. The CLI prints
-them, the operator reports them and the import's summary (watch_blender.import_summary) keeps them.
+them, the operator reports them and the import's summary (addon.import_summary) keeps them.
 """
 
 from __future__ import annotations

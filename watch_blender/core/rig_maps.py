@@ -25,7 +25,7 @@ columns of a (3, 3) are the bone's X, Y (head -> tail), Z axes):
 
 Blender's pose rule is applied as for bones with inherited rotation, local location and no
 constraints; rigs whose controls sit under constraint-driven bones (a generated Rigify rig) are
-baked by evaluating Blender's depsgraph instead (watch_blender.retarget).
+baked by evaluating Blender's depsgraph instead (addon.retarget).
 """
 
 from __future__ import annotations

@@ -12,12 +12,8 @@ import bpy
 from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
-try:
-    from ..watch_blender import export, import_summary
-    from ..watch_blender._core import errors
-except ImportError:  # operators imported as a top-level package (tests)
-    from watch_blender import export, import_summary
-    from watch_blender._core import errors
+from ..addon import export, import_summary
+from ..core import errors
 
 
 class WATCH_OT_export(bpy.types.Operator, ExportHelper):

@@ -1,6 +1,6 @@
 """File > Import > Video Motion (WATCH), File > Import > WATCH Result (.npz), and cancel.
 
-In the UI the video import runs the pipeline in a worker thread (watch_blender.job_runner) and
+In the UI the video import runs the pipeline in a worker thread (addon.job_runner) and
 polls it from a modal timer, with progress in the window manager's progress bar and the status
 bar; Esc cancels and leaves the scene untouched. In background mode the same operator runs
 synchronously. The scene is built on the main thread, in one undo step.
@@ -15,14 +15,9 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-try:
-    from ..watch_blender import api, job_runner, preferences
-    from ..watch_blender._core import core_module, errors, frames
-    from ..watch_blender._core import import_options as options_mod
-except ImportError:  # operators imported as a top-level package (tests)
-    from watch_blender import api, job_runner, preferences
-    from watch_blender._core import core_module, errors, frames
-    from watch_blender._core import import_options as options_mod
+from ..addon import api, job_runner, preferences
+from ..core import errors, frames
+from ..core import import_options as options_mod
 
 VIDEO_GLOB = ";".join("*" + e for e in api.VIDEO_EXTENSIONS)
 _TIMER_S = 0.1
@@ -60,7 +55,9 @@ def person_option(mode: str, index: int) -> str | int:
 
 def person_menu(person: str | int) -> tuple[str, int]:
     """The operator's (Person menu, index) for an ImportOptions.person value (for its defaults)."""
-    person = core_module("perception.person_track").parse_person(person)
+    from ..core.perception import person_track
+
+    person = person_track.parse_person(person)
     return ("INDEX", person) if isinstance(person, int) else (person.upper(), 0)
 
 
@@ -198,7 +195,8 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
                 raise errors.InputFormatError(
                     f"'{self.camera_object}' is not a camera object; pick the scene camera."
                 )
-            video = core_module("perception.video")
+            from ..core.perception import video
+
             info = video.probe_video(self.filepath)
             start, end = video.resolve_frame_range(
                 info.frame_count, (opts.frame_start, opts.frame_end or info.frame_count)

@@ -1,18 +1,14 @@
 """register()/unregister() of everything the add-on adds: preferences, operators, the sidebar
 panel, the File > Import / Export and Object > Animation menu entries and the 'watch' command-line
-command. It sits with the operators, the top of the add-on's imports (operators -> watch_blender ->
+command. It sits with the operators, the top of the add-on's imports (operators -> addon ->
 core), so that nothing on the Blender side imports the operators back."""
 
 from __future__ import annotations
 
 import bpy
 
+from ..addon import cli, panel, preferences
 from . import export_motion, import_video, retarget
-
-try:
-    from ..watch_blender import cli, panel, preferences
-except ImportError:  # operators imported as a top-level package (tests)
-    from watch_blender import cli, panel, preferences
 
 _CLASSES = (
     preferences.CLASSES + import_video.CLASSES + export_motion.CLASSES + retarget.CLASSES + panel.CLASSES

@@ -1,7 +1,7 @@
 """Object > Animation > Retarget WATCH Motion: bake a WATCH SMPL-X armature's motion onto another rig.
 
 Select the WATCH armature and the target rig, make the target active, run the operator (or call
-``bpy.ops.watch.retarget(source=..., target=...)``). The work is watch_blender.retarget.retarget.
+``bpy.ops.watch.retarget(source=..., target=...)``). The work is addon.retarget.retarget.
 """
 
 from __future__ import annotations
@@ -9,14 +9,8 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-try:
-    from ..watch_blender import retarget as retarget_mod
-    from ..watch_blender._core import core_module, errors
-except ImportError:  # operators imported as a top-level package (tests)
-    from watch_blender import retarget as retarget_mod
-    from watch_blender._core import core_module, errors
-
-rig_maps = core_module("rig_maps")
+from ..addon import retarget as retarget_mod
+from ..core import errors, rig_maps
 
 MAP_ITEMS = [
     ("AUTO", "Auto-detect", "Pick the built-in map whose bone names the target has"),

@@ -11,7 +11,7 @@ with u the unit vector from the shoulders' midpoint down to the hips' midpoint, 
 (pixels) and h the vector from the right hip to the left hip, all from the detected keypoints
 themselves, so the offset follows the body's size, orientation and foreshortening. (a_j, b_j)
 are least-squares fits to the truth on renders of training-subject motion
-(``python -m core.perception.keypoint_correction --fit cache/detector_train``, which writes
+(``python -m watch_blender.core.perception.keypoint_correction --fit cache/detector_train``, which writes
 ``core/assets/keypoint_correction.json``); frames whose four torso keypoints are not all confident
 are left as they are.
 """
