@@ -50,6 +50,16 @@ VARIANTS: list[tuple[str, dict | None]] = [
     ("no speed gain (GAIN_RANGE 1-1)", {(solve, "GAIN_RANGE"): (1.0, 1.0)}),
     ("gain >= 1 (GAIN_RANGE 1-3)", {(solve, "GAIN_RANGE"): (1.0, 3.0)}),
     ("STANCE_STEP 0.016", {(solve, "STANCE_STEP"): 0.016}),
+    ("PELVIS_STEP 0.01", {(solve, "PELVIS_STEP"): 0.01}),
+    ("PELVIS_STEP_SHARE 0.25", {(solve, "PELVIS_STEP_SHARE"): 0.25}),
+    ("PELVIS_STEP 0.1", {(solve, "PELVIS_STEP"): 0.1}),
+    ("GAIN_RANGE 1-3, PELVIS_STEP 0.05", {(solve, "GAIN_RANGE"): (1.0, 3.0), (solve, "PELVIS_STEP"): 0.05}),
+    ("GAIN_RANGE 1-3, STANCE_STEP 0.016", {(solve, "GAIN_RANGE"): (1.0, 3.0), (solve, "STANCE_STEP"): 0.016}),
+    (
+        "GAIN_RANGE 1-3, PELVIS_STEP 0.05, STANCE_STEP 0.016",
+        {(solve, "GAIN_RANGE"): (1.0, 3.0), (solve, "PELVIS_STEP"): 0.05, (solve, "STANCE_STEP"): 0.016},
+    ),
+    ("GAIN_RANGE 1-1, PELVIS_STEP 0.05", {(solve, "GAIN_RANGE"): (1.0, 1.0), (solve, "PELVIS_STEP"): 0.05}),
     (
         "STANCE 0.008, ACCEL_FLIGHT 0.01, FLOOR_BAND 0.05",
         {(solve, "STANCE_STEP"): 0.008, (solve, "ACCEL_FLIGHT"): 0.01, (solve, "FLOOR_BAND"): 0.05},

@@ -47,7 +47,10 @@ from .trajectory_fusion import (
     solve_block_tridiagonal,
 )
 
-PELVIS_STEP = 0.02  # m per 30 Hz frame
+# m per 30 Hz frame; 0.02 with the detector's 3D landmarks given to the network (until this
+# version): without them the looser prior lets the feet and the picture carry the pelvis further
+# (validation renders: W-MPJPE100 678 -> 639 moving, 837 -> 827 static, with GAIN_RANGE's floor at 1)
+PELVIS_STEP = 0.05
 PELVIS_STEP_SHARE = 0.5
 STANCE_STEP = 0.008  # m per frame: a planted sole point
 FLOOR = 0.01  # m: a planted sole point on the floor
@@ -57,7 +60,9 @@ SLIDE_SCALE = 0.02  # m per frame: Cauchy scale of a planted sole's slide
 STANCE_ITERATIONS = 3  # reweighted solves
 STEP_SMOOTH = 1.5  # frames: sigma of the Gaussian over the reweighted step weights
 GAIN_SECONDS = 1.5  # s: sigma of the running legs / network speed gain
-GAIN_RANGE = (0.5, 3.0)
+# the legs may speed the network's steps up, never slow them down: the network's speeds are short
+# of the truth, and a gain under 1 came from contacts the network put on a swinging foot
+GAIN_RANGE = (1.0, 3.0)
 GAIN_MIN_WEIGHT = 10.0  # frames of stance in the clip before any gain is taken
 GAIN_MIN_SHARE = 0.3  # stance share of the window above which its own gain is trusted fully
 CAMERA_STILL = 0.0005  # m per frame: a camera without parallax (a tripod or a pan) stands
