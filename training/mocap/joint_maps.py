@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from watch_blender.core.errors import InputFormatError
+from watch_blender.core.rig_maps import strip_prefix  # the one bone-name vocabulary's prefix rule
 
 # SMPL-X joints with a direct partner: (name, left template); "{s}" is the side letter/word.
 _LIMBS = ("hip", "knee", "ankle", "foot", "shoulder", "elbow", "wrist")
@@ -167,11 +168,6 @@ SMPLX = JointMap(
 )
 
 STYLES: dict[str, JointMap] = {m.style: m for m in (CMU_ASF, DAZ, CC_BASE, HUMANIK, SMPLX)}
-
-
-def strip_prefix(name: str) -> str:
-    """``mixamorig:LeftArm`` -> ``LeftArm`` (namespaces some exporters add)."""
-    return name.rsplit(":", 1)[-1]
 
 
 def detect_style(names: tuple[str, ...] | list[str]) -> JointMap:

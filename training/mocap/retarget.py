@@ -21,6 +21,7 @@ import numpy as np
 from watch_blender.core.errors import InputFormatError
 from watch_blender.core.frames import B_TO_W
 from watch_blender.core.geometry import axis_angle_to_matrix, resample_linear, resample_rotations
+from watch_blender.core.rig_maps import strip_prefix
 from watch_blender.core.skeleton import (
     JOINT_INDEX,
     NUM_BODY_JOINTS,
@@ -31,7 +32,7 @@ from watch_blender.core.skeleton import (
 )
 
 from .clip import Clip
-from .joint_maps import JointMap, detect_style, strip_prefix
+from .joint_maps import JointMap, detect_style
 from .source import SourceMotion
 
 NET_FPS = 30.0
