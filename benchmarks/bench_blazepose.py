@@ -23,40 +23,25 @@ import numpy as np
 
 def render_frames(width: int, height: int, n: int) -> np.ndarray:
     """(n, height, width, 3) RGB frames of the default body walking towards a panning camera."""
-    import bpy
-    from mathutils import Matrix
-
     from training.render.bodies import walking_body
     from training.render.camera_paths import smooth_path
-    from training.render.scene import BodySpec, RoomSpec, build_scene
-    from watch_blender.core.frames import camera_w_to_blender, points_w_to_b
+    from training.render.room import BodySpec, RoomSpec, render_room_frames
 
     body = walking_body(n, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     R, c = smooth_path(n, pan_deg_s=6, start_deg=(0, -8, 0), shake_deg=0.3, seed=1)
     focal = 520.0 * width / 640
-    scene, cam, obj = build_scene(
+    frames = render_room_frames(
+        R,
+        c,
+        focal,
         width,
         height,
-        focal,
         30.0,
         RoomSpec(texture_px=256),
         BodySpec(body.vertices, body.faces, body.strip_v),
         antialias="OFF",  # 4x faster to render; the detector does not care
     )
-    R_obj, loc = camera_w_to_blender(R, c)
-    frames = []
-    with tempfile.TemporaryDirectory() as tmp:
-        png = str(Path(tmp) / "f.png")
-        scene.render.filepath = png
-        for t in range(n):
-            M = np.eye(4)
-            M[:3, :3], M[:3, 3] = R_obj[t], loc[t]
-            cam.matrix_world = Matrix(M.tolist())
-            obj.data.vertices.foreach_set("co", points_w_to_b(body.vertices[t]).astype(np.float32).ravel())
-            obj.data.update()
-            bpy.ops.render.render(write_still=True)
-            frames.append(cv2.cvtColor(cv2.imread(png), cv2.COLOR_BGR2RGB))
-    return np.array(frames)
+    return np.array([cv2.cvtColor(f, cv2.COLOR_BGR2RGB) for f in frames])
 
 
 def _timed(process, frames: np.ndarray, repeat: int) -> tuple[float, list]:

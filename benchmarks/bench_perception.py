@@ -26,12 +26,12 @@ import sys, numpy as np
 sys.path.insert(0, {root!r})
 from training.render.bodies import walking_body
 from training.render.camera_paths import smooth_path
-from training.render.scene import BodySpec, render_clip
+from training.render.room import BodySpec, render_room_clip
 T, w, h = {T}, {w}, {h}
 f = 0.866 * w
 body = walking_body(T, position=(0.3, 1.5, 4.0), cycles=T / 30.0)
 R, c = smooth_path(T, pan_deg_s=8, start_deg=(0, -8, 0), shake_deg=0.5, shake_m=0.005)
-clip = render_clip({path!r}, R, c, f, w, h, body=BodySpec(body.vertices, body.faces, body.strip_v))
+clip = render_room_clip({path!r}, R, c, f, w, h, body=BodySpec(body.vertices, body.faces, body.strip_v))
 clip.save_ground_truth({path!r} + ".gt.npz")
 """
 

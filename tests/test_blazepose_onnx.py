@@ -453,45 +453,23 @@ def render_test_clip() -> np.ndarray:
     Rendered with bpy Workbench straight to PNG (no video codec in between). The person steps
     out of the picture for the frames in GAP, so tracking is lost and the detector runs again.
     """
-    import tempfile
-    from pathlib import Path
-
     import bpy
-    from mathutils import Matrix
 
     from training.render.bodies import walking_body
     from training.render.camera_paths import smooth_path
-    from training.render.scene import BodySpec, RoomSpec, build_scene
-    from watch_blender.core.frames import camera_w_to_blender, points_w_to_b
+    from training.render.room import BodySpec, RoomSpec, render_room_frames
 
     body = walking_body(T_CLIP, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     verts = body.vertices.copy()
     verts[list(GAP)] += np.array([0.0, 0.0, -60.0])  # behind the camera
     R, c = smooth_path(T_CLIP, pan_deg_s=6, start_deg=(0, -8, 0), shake_deg=0.3, seed=1)
-    scene, cam, obj = build_scene(
-        W,
-        H,
-        520.0,
-        30.0,
-        RoomSpec(texture_px=256),
-        BodySpec(verts, body.faces, body.strip_v),
+    frames = render_room_frames(
+        R, c, 520.0, W, H, 30.0, RoomSpec(texture_px=256), BodySpec(verts, body.faces, body.strip_v),
         antialias="OFF",
-    )
-    R_obj, loc = camera_w_to_blender(R, c)
-    frames = []
-    with tempfile.TemporaryDirectory() as tmp:
-        png = str(Path(tmp) / "frame.png")
-        scene.render.filepath = png
-        for t in range(T_CLIP):
-            M = np.eye(4)
-            M[:3, :3], M[:3, 3] = R_obj[t], loc[t]
-            cam.matrix_world = Matrix(M.tolist())
-            obj.data.vertices.foreach_set("co", points_w_to_b(verts[t]).astype(np.float32).ravel())
-            obj.data.update()
-            bpy.ops.render.render(write_still=True)
-            frames.append(cv2.cvtColor(cv2.imread(png, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+    )  # fmt: skip
+    rgb = np.array([cv2.cvtColor(f, cv2.COLOR_BGR2RGB) for f in frames])
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    return np.array(frames)
+    return rgb
 
 
 @pytest.mark.slow

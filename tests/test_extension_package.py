@@ -131,33 +131,16 @@ def _astronaut_bgr(path: Path) -> Path:
 
 def _render_walk(path: Path, T: int = VIDEO_FRAMES, W: int = 640, H: int = 360) -> Path:
     """An mp4 of the CC0 body walking in a textured room before a panning camera (Workbench)."""
-    import cv2
-    from mathutils import Matrix
-
     from training.render.bodies import walking_body
     from training.render.camera_paths import smooth_path
-    from training.render.scene import BodySpec, RoomSpec, build_scene
-    from watch_blender.core.frames import camera_w_to_blender, points_w_to_b
+    from training.render.room import BodySpec, RoomSpec, render_room_clip
 
     body = walking_body(T, position=(0.3, 1.5, 4.0), swing_rad=0.5)
     R, c = smooth_path(T, pan_deg_s=6, start_deg=(0, -8, 0), shake_deg=0.3, seed=1)
-    scene, cam, obj = build_scene(W, H, 520.0, 30.0, RoomSpec(texture_px=256),
-                                  BodySpec(body.vertices, body.faces, body.strip_v), antialias="OFF")  # fmt: skip
-    R_obj, loc = camera_w_to_blender(R, c)
-    png = path.with_suffix(".png")
-    scene.render.filepath = str(png)
-    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (W, H))
     try:
-        for t in range(T):
-            M = np.eye(4)
-            M[:3, :3], M[:3, 3] = R_obj[t], loc[t]
-            cam.matrix_world = Matrix(M.tolist())
-            obj.data.vertices.foreach_set("co", points_w_to_b(body.vertices[t]).astype(np.float32).ravel())
-            obj.data.update()
-            bpy.ops.render.render(write_still=True)
-            out.write(cv2.imread(str(png), cv2.IMREAD_COLOR))
+        render_room_clip(str(path), R, c, 520.0, W, H, 30.0, RoomSpec(texture_px=256),
+                         BodySpec(body.vertices, body.faces, body.strip_v), antialias="OFF")  # fmt: skip
     finally:
-        out.release()
         bpy.ops.wm.read_factory_settings(use_empty=True)
     return path
 

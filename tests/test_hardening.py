@@ -103,7 +103,7 @@ def fails_cleanly(exc, match, fn, *a, **k):
 def person(tmp_path_factory):
     """A walking body filmed by a static camera: in view for T_SEEN frames, then gone."""
     from training.render.bodies import walking_body
-    from training.render.scene import BodySpec, render_clip
+    from training.render.room import BodySpec, render_room_clip
 
     out = tmp_path_factory.mktemp("person")
     T = T_SEEN + T_GONE
@@ -111,7 +111,9 @@ def person(tmp_path_factory):
     verts = body.vertices.copy()
     verts[T_SEEN:] += np.array([0.0, 0.0, -60.0])  # behind the camera
     R, c = np.tile(np.eye(3), (T, 1, 1)), np.zeros((T, 3))
-    clip = render_clip(str(out / "walk.avi"), R, c, F, W, H, body=BodySpec(verts, body.faces, body.strip_v))
+    clip = render_room_clip(
+        str(out / "walk.avi"), R, c, F, W, H, body=BodySpec(verts, body.faces, body.strip_v)
+    )
     gt = project_points(body.keypoints, R, c, intrinsics_matrix(F, W, H))
     frames = np.stack([f for _, f in iter_frames(clip.path)])
     fresh_file()

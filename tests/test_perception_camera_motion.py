@@ -223,7 +223,7 @@ def test_camera_sources_agree_with_conventions(tmp_path):
 def rendered(tmp_path_factory):
     pytest.importorskip("bpy")
     from training.render.camera_paths import smooth_path
-    from training.render.scene import render_clip
+    from training.render.room import render_room_clip
 
     out = tmp_path_factory.mktemp("camera_clips")
     specs = {
@@ -235,7 +235,7 @@ def rendered(tmp_path_factory):
     clips = {}
     for name, (T, w, h, f, kw) in specs.items():
         R, c = smooth_path(T, fps=30.0, seed=3, **kw)
-        clips[name] = render_clip(str(out / f"{name}.avi"), R, c, f, w, h, lighting="FLAT")
+        clips[name] = render_room_clip(str(out / f"{name}.avi"), R, c, f, w, h, lighting="FLAT")
     return clips
 
 

@@ -126,7 +126,7 @@ def body_clip(tmp_path_factory):
     pytest.importorskip("bpy")
     from training.render.bodies import walking_body
     from training.render.camera_paths import smooth_path
-    from training.render.scene import BodySpec, render_clip
+    from training.render.room import BodySpec, render_room_clip
 
     out = tmp_path_factory.mktemp("body_clip")
     T = T_SEEN + T_GONE
@@ -134,7 +134,9 @@ def body_clip(tmp_path_factory):
     verts = body.vertices.copy()
     verts[T_SEEN:] += np.array([0.0, 0.0, -60.0])  # the person walks off: behind the camera
     R, c = smooth_path(T, pan_deg_s=6, start_deg=(0, -8, 0), shake_deg=0.3, seed=1)
-    clip = render_clip(str(out / "body.avi"), R, c, F, W, H, body=BodySpec(verts, body.faces, body.strip_v))
+    clip = render_room_clip(
+        str(out / "body.avi"), R, c, F, W, H, body=BodySpec(verts, body.faces, body.strip_v)
+    )
     gt = project_points(body.keypoints, R, c, intrinsics_matrix(F, W, H))
     x_c = np.einsum("tji,tnj->tni", R, body.keypoints - c[:, None])
     return clip, gt, x_c - x_c[:, 11:13].mean(1, keepdims=True)

@@ -26,7 +26,7 @@ from watch_blender.core.result import Result, save_result
 from watch_blender.core.skeleton import JOINT_INDEX, NUM_JOINTS
 
 from .clip_truth import ClipMotion, anchored, at_fps, truth_result
-from .scene import new_image, textured_material
+from .materials import new_image, textured_material
 from .textures import flat_texture, tracking_texture
 
 STUDIO_LIGHTS = ("Default", "basic.sl", "outdoor.sl", "paint.sl", "studio.sl")

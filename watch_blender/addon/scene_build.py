@@ -229,18 +229,37 @@ _PROP_DESCRIPTIONS = {
 }  # fmt: skip
 
 
-def _build_camera(name, result, collection, scene_frames, legacy, track) -> bpy.types.Object:
+def add_camera(
+    name: str,
+    focal_px: float,
+    image_width: int,
+    cam_R: np.ndarray,
+    cam_t: np.ndarray,
+    scene_frames: np.ndarray,
+    collection: bpy.types.Collection,
+    *,
+    clip_end: float = 1000.0,
+    legacy: bool | None = None,
+    track: Callable = lambda id_block: id_block,
+) -> bpy.types.Object:
+    """A camera object in ``collection`` that films like the W camera ``cam_R (T, 3, 3)``
+    (camera-to-W, OpenCV axes), ``cam_t (T, 3)``, keyed at ``scene_frames (T,)``.
+
+    Its lens shows ``focal_px`` over ``image_width`` pixels (horizontal sensor fit, SENSOR_WIDTH_MM),
+    so a render at that width has the pinhole the arrays describe. The one camera construction:
+    imports and the training renderers (training/render) both call it. ``track`` receives every
+    data-block made (build_scene's undo list).
+    """
     cam = track(bpy.data.cameras.new(name))
     cam.sensor_fit = "HORIZONTAL"
     cam.sensor_width = SENSOR_WIDTH_MM
-    cam.lens = frames.focal_to_lens(result.focal_px, int(result.image_size[0]), SENSOR_WIDTH_MM)
-    depth = float(np.max(result.transl_c[:, 2])) if result.num_frames else 10.0
+    cam.lens = frames.focal_to_lens(focal_px, int(image_width), SENSOR_WIDTH_MM)
     cam.clip_start = 0.05
-    cam.clip_end = max(1000.0, 4.0 * depth)
+    cam.clip_end = float(clip_end)
     obj = track(bpy.data.objects.new(name, cam))
     collection.objects.link(obj)
     obj.rotation_mode = "QUATERNION"
-    R_obj, loc = frames.camera_w_to_blender(result.cam_R, result.cam_t)
+    R_obj, loc = frames.camera_w_to_blender(cam_R, cam_t)
     q = geometry.quat_continuous(geometry.matrix_to_quat(R_obj), axis=0)
     obj.location, obj.rotation_quaternion = loc[0].tolist(), q[0].tolist()
     writer = ActionWriter(obj, f"{name} Action", legacy=legacy)
@@ -248,6 +267,22 @@ def _build_camera(name, result, collection, scene_frames, legacy, track) -> bpy.
     writer.write_array("location", scene_frames, loc, group="Object Transforms")
     writer.write_array("rotation_quaternion", scene_frames, q, group="Object Transforms")
     return obj
+
+
+def _build_camera(name, result, collection, scene_frames, legacy, track) -> bpy.types.Object:
+    depth = float(np.max(result.transl_c[:, 2])) if result.num_frames else 10.0
+    return add_camera(
+        name,
+        result.focal_px,
+        int(result.image_size[0]),
+        result.cam_R,
+        result.cam_t,
+        scene_frames,
+        collection,
+        clip_end=max(1000.0, 4.0 * depth),
+        legacy=legacy,
+        track=track,
+    )
 
 
 def _add_background(camera_obj, video_path, result, track) -> bpy.types.MovieClip:

@@ -1,29 +1,31 @@
-"""Build and render a synthetic clip with bpy: a textured room, lights, an optional body mesh, and
-a camera on a known path in W. Used by tests (ground truth on real pixels), the bundled sample
-video and benchmarks.
+"""A textured box room with bpy: lights, an optional mesh moved by per-frame vertices, and a camera
+on a known path in W. Tests and benchmarks film it for ground truth on real pixels (the camera
+and the detector); training/render/clip_render.py is the other renderer, of a motion clip on the
+product's armature and body, for the rendered benchmark and the sample video.
 
-bpy is imported inside functions only. Rendering runs Workbench (fast; needs libegl1) or Cycles
-CPU. Frames are rendered one by one to PNG and then written to a video with OpenCV (``mp4v`` by
-default; ``MJPG`` in .avi for near-lossless test clips), so the output is readable by OpenCV.
+The camera is the product's (watch_blender.addon.scene_build.add_camera, keyed along the path),
+so both renderers and an import make the same lens from a focal length. bpy is imported inside
+functions only. Rendering runs Workbench (fast; needs libegl1) or Cycles CPU. Frames are rendered
+one by one to PNG and read back (render_room_frames), or written to a video with OpenCV
+(render_room_clip: ``mp4v`` by default; ``MJPG`` in .avi for near-lossless test clips).
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
-from watch_blender.core.frames import (
-    DEFAULT_SENSOR_WIDTH_MM,
-    camera_w_to_blender,
-    focal_to_lens,
-    points_w_to_b,
-)
+from watch_blender.core.frames import points_w_to_b
 
+from .materials import new_image, textured_material
 from .textures import flat_texture, tracking_texture
+
+ROOM_CLIP_END = 200.0  # metres: the room is 16 m across; the depth buffer's range, kept as rendered
 
 
 @dataclass
@@ -80,33 +82,6 @@ def _clothes_strip() -> np.ndarray:
     return strip
 
 
-def new_image(bpy, name: str, rgb: np.ndarray):
-    """A packed Blender image from an (H, W, 3) float array (row 0 = top)."""
-    h, w = rgb.shape[:2]
-    img = bpy.data.images.new(name, width=w, height=h, alpha=False)
-    rgba = np.concatenate([rgb[::-1], np.ones((h, w, 1), np.float32)], axis=-1)  # Blender rows go bottom-up
-    img.pixels.foreach_set(rgba.astype(np.float32).ravel())
-    img.pack()
-    return img
-
-
-def textured_material(bpy, name: str, image, closest: bool = False):
-    """A material showing ``image`` (Principled base colour; the active node for Workbench)."""
-    mat = bpy.data.materials.new(name)
-    if bpy.app.version < (5, 0, 0):  # 5.0 materials always use nodes
-        mat.use_nodes = True
-    nodes = mat.node_tree.nodes
-    tex = nodes.new("ShaderNodeTexImage")
-    tex.image = image
-    tex.interpolation = "Closest" if closest else "Linear"
-    bsdf = next((n for n in nodes if n.type == "BSDF_PRINCIPLED"), None)
-    if bsdf is not None:
-        mat.node_tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-        bsdf.inputs["Roughness"].default_value = 0.8
-    nodes.active = tex  # Workbench's TEXTURE colour shows the active image node
-    return mat
-
-
 def _mesh_object(bpy, name: str, verts_w: np.ndarray, faces: np.ndarray, uv: np.ndarray | None, material):
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(points_w_to_b(verts_w).tolist(), [], np.asarray(faces, int).tolist())
@@ -153,10 +128,12 @@ def _room(bpy, spec: RoomSpec) -> None:
         _mesh_object(bpy, name, v, q, uv, mat)
 
 
-def build_scene(
+def stage_room(
+    R_cam: np.ndarray,
+    c: np.ndarray,
+    focal_px: float,
     width: int,
     height: int,
-    focal_px: float,
     fps: float = 30.0,
     room: RoomSpec | None = None,
     body: BodySpec | None = None,
@@ -165,13 +142,19 @@ def build_scene(
     samples: int = 8,
     antialias: str = "5",
 ):
-    """Reset bpy to an empty scene and build the room, an optional body and the camera.
+    """Reset bpy to an empty scene and build the room, an optional body, and the camera keyed along
+    ``R_cam (T, 3, 3)`` (camera-to-W), ``c (T, 3)`` at scene frames 1..T.
 
-    Returns ``(scene, camera_object, body_object or None)``. ``lighting`` is Workbench's
-    'STUDIO' (shaded, for bodies) or 'FLAT' (pure texture colours).
+    Returns ``(scene, camera_object, body_object or None)``; the body shows its frame-0 vertices
+    (render_room_frames sets the others). ``lighting`` is Workbench's 'STUDIO' (shaded, for
+    bodies) or 'FLAT' (pure texture colours).
     """
     import bpy
 
+    from watch_blender.addon.scene_build import add_camera
+
+    R_cam = np.asarray(R_cam, np.float64)
+    c = np.asarray(c, np.float64)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = int(width), int(height)
@@ -201,13 +184,8 @@ def build_scene(
 
     _room(bpy, room or RoomSpec())
 
-    cam_data = bpy.data.cameras.new("camera")
-    cam_data.sensor_fit = "HORIZONTAL"
-    cam_data.sensor_width = DEFAULT_SENSOR_WIDTH_MM
-    cam_data.lens = focal_to_lens(focal_px, width)
-    cam_data.clip_start, cam_data.clip_end = 0.05, 200.0
-    cam = bpy.data.objects.new("camera", cam_data)
-    scene.collection.objects.link(cam)
+    frames = np.arange(1, len(R_cam) + 1, dtype=np.float64)
+    cam = add_camera("camera", focal_px, width, R_cam, c, frames, scene.collection, clip_end=ROOM_CLIP_END)
     scene.camera = cam
 
     body_obj = None
@@ -227,7 +205,42 @@ def build_scene(
     return scene, cam, body_obj
 
 
-def render_clip(
+def render_room_frames(
+    R_cam: np.ndarray,
+    c: np.ndarray,
+    focal_px: float,
+    width: int,
+    height: int,
+    fps: float = 30.0,
+    room: RoomSpec | None = None,
+    body: BodySpec | None = None,
+    engine: str = "WORKBENCH",
+    lighting: str = "STUDIO",
+    antialias: str = "5",
+) -> Iterator[np.ndarray]:
+    """Yield the T frames (BGR (height, width, 3) uint8) of the room (stage_room) filmed along
+    ``R_cam (T, 3, 3)``, ``c (T, 3)`` in W, the body at its vertices of each frame."""
+    import bpy
+
+    scene, _cam, body_obj = stage_room(
+        R_cam, c, focal_px, width, height, fps, room, body, engine, lighting, antialias=antialias
+    )
+    body_verts = None if body is None else np.asarray(body.vertices, np.float64)
+    with tempfile.TemporaryDirectory() as tmp:
+        png = os.path.join(tmp, "frame.png")
+        scene.render.filepath = png
+        for t in range(len(R_cam)):
+            if body_verts is not None and body_verts.ndim == 3:
+                body_obj.data.vertices.foreach_set(
+                    "co", points_w_to_b(body_verts[t]).astype(np.float32).ravel()
+                )
+                body_obj.data.update()
+            scene.frame_set(t + 1)  # the camera's keys
+            bpy.ops.render.render(write_still=True)
+            yield cv2.imread(png, cv2.IMREAD_COLOR)
+
+
+def render_room_clip(
     out_path: str,
     R_cam: np.ndarray,
     c: np.ndarray,
@@ -240,20 +253,15 @@ def render_clip(
     engine: str = "WORKBENCH",
     lighting: str = "STUDIO",
     fourcc: str | None = None,
+    antialias: str = "5",
 ) -> RenderedClip:
-    """Render T frames of a camera with pose ``R_cam (T,3,3)``, ``c (T,3)`` in W to a video file.
+    """Write render_room_frames (T frames of a camera with pose ``R_cam (T,3,3)``, ``c (T,3)`` in W)
+    to a video file with OpenCV.
 
     ``fourcc`` defaults to 'MJPG' for .avi and 'mp4v' otherwise. Returns the ground truth.
     """
-    import bpy
-    from mathutils import Matrix
-
     R_cam = np.asarray(R_cam, np.float64)
     c = np.asarray(c, np.float64)
-    T = len(R_cam)
-    scene, cam, body_obj = build_scene(width, height, focal_px, fps, room, body, engine, lighting)
-    R_obj, loc = camera_w_to_blender(R_cam, c)
-    body_verts = None if body is None else np.asarray(body.vertices, np.float64)
     if fourcc is None:
         fourcc = "MJPG" if out_path.lower().endswith(".avi") else "mp4v"
     writer = cv2.VideoWriter(out_path, cv2.VideoWriter_fourcc(*fourcc), float(fps), (int(width), int(height)))
@@ -261,21 +269,11 @@ def render_clip(
         raise RuntimeError(f"OpenCV cannot write {out_path} with codec {fourcc}")
     if fourcc == "MJPG":
         writer.set(cv2.VIDEOWRITER_PROP_QUALITY, 100)
-    with tempfile.TemporaryDirectory() as tmp:
-        png = os.path.join(tmp, "frame.png")
-        scene.render.filepath = png
-        for t in range(T):
-            M = np.eye(4)
-            M[:3, :3], M[:3, 3] = R_obj[t], loc[t]
-            cam.matrix_world = Matrix(M.tolist())
-            if body_verts is not None and body_verts.ndim == 3:
-                body_obj.data.vertices.foreach_set(
-                    "co", points_w_to_b(body_verts[t]).astype(np.float32).ravel()
-                )
-                body_obj.data.update()
-            scene.frame_set(t + 1)
-            bpy.ops.render.render(write_still=True)
-            frame = cv2.imread(png, cv2.IMREAD_COLOR)
+    try:
+        for frame in render_room_frames(
+            R_cam, c, focal_px, width, height, fps, room, body, engine, lighting, antialias
+        ):
             writer.write(frame)
-    writer.release()
+    finally:
+        writer.release()
     return RenderedClip(out_path, float(fps), (int(width), int(height)), float(focal_px), R_cam, c)
