@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from evaluation import rendered  # noqa: E402
 from evaluation.evaluate import net_rate_step, score_results  # noqa: E402
 from training.metrics import w_mpjpe  # noqa: E402
-from training.synthetic import default_rest_joints  # noqa: E402
+from watch_blender.core.default_body import default_rest_joints  # noqa: E402
 from watch_blender.core.keypoint_layout import MIRROR, depth_mirrored  # noqa: E402
 from watch_blender.core.model.onnx_runner import WatchRunner  # noqa: E402
 from watch_blender.core.result import Result, load_result  # noqa: E402
@@ -104,7 +104,7 @@ def output_variants(pred: Result, truth: Result) -> dict[str, tuple[float, float
     v = (np.asarray(truth.valid) & np.asarray(pred.valid))[k]
     pl, gl = pred.local_rotations()[k, :22], truth.local_rotations()[k, :22]
     pp, gp = pred.pelvis_w[k], truth.pelvis_w[k]
-    rest = default_rest_joints(float(truth.body_scale))
+    rest = default_rest_joints(float(truth.body_scale), body_only=True)
     _, gj = forward_kinematics(gl, rest, gp)
 
     def score(local: np.ndarray, pelvis: np.ndarray) -> tuple[float, float]:

@@ -24,7 +24,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from training.metrics import contact_precision_recall, net_rate_step, sequence_metrics
-from training.synthetic import PROTOCOLS, default_rest_joints, film, procedural_motion
+from training.synthetic import PROTOCOLS, film, procedural_motion
+from watch_blender.core.default_body import default_rest_joints
 from watch_blender.core.errors import InputFormatError
 from watch_blender.core.geometry import resample_linear, resample_rotations, sixd_to_matrix
 from watch_blender.core.model.conditions import USE_LM3D
@@ -96,7 +97,7 @@ def clip_motion(clip: Any, max_frames: int | None = None) -> dict[str, np.ndarra
 
 def predicted_joints(dec: Decoded) -> tuple[np.ndarray, np.ndarray]:
     """World and camera-space joints (T, 22, 3) of a decoded sequence on the default skeleton x body_scale."""
-    rest = default_rest_joints(dec.body_scale)
+    rest = default_rest_joints(dec.body_scale, body_only=True)
     _, jw = forward_kinematics(dec.local_rot, rest, dec.pelvis_w)
     local_c = np.concatenate([dec.R_hc[:, None], dec.body_pose], 1)
     _, jc = forward_kinematics(local_c, rest, dec.transl_c)
@@ -112,7 +113,7 @@ def evaluate_sequence(
     cond = {n: seq[n] for n in CONDITION_NAMES}
     if not row.use_lm3d:  # as core.model.conditions gives the network the observations
         cond["lm3d"] = np.zeros_like(cond["lm3d"])
-    dec = run_model(cond, seq["valid"], runner, row.ablation, row.foot_lock, default_rest_joints(),
+    dec = run_model(cond, seq["valid"], runner, row.ablation, row.foot_lock, default_rest_joints(body_only=True),
                     smooth=row.smooth, pin_feet=row.pin_feet, hinge=row.hinge, fuse=row.fuse,
                     ground=row.ground)  # fmt: skip
     jw, jc = predicted_joints(dec)
@@ -180,7 +181,7 @@ def _nanmean(x: list[float]) -> float:
 
 def result_joints(r: Any) -> tuple[np.ndarray, np.ndarray]:
     """World and camera-space joints (T, 22, 3) of a Result on the default skeleton x its body_scale."""
-    rest = default_rest_joints(float(r.body_scale))
+    rest = default_rest_joints(float(r.body_scale), body_only=True)
     local = r.local_rotations()[:, :22]
     _, jw = forward_kinematics(local, rest, r.pelvis_w)
     local_c = local.copy()

@@ -40,8 +40,8 @@ import numpy as np
 
 from training.observation_cache import observe_clip
 from training.render.benchmark import load_index
-from training.synthetic import default_rest_joints
 from watch_blender.core.cliff import box_from_keypoints
+from watch_blender.core.default_body import default_rest_joints
 from watch_blender.core.errors import InputFormatError
 from watch_blender.core.keypoint_layout import KEYPOINT_NAMES, hip_centred, keypoints_3d
 from watch_blender.core.model.onnx_runner import WatchRunner
@@ -362,7 +362,7 @@ def truth_landmarks(truth: Result) -> np.ndarray:
 
     scale = float(truth.body_scale)
     grot, pos = forward_kinematics(
-        truth.local_rotations()[:, :22], default_rest_joints(scale), truth.pelvis_w
+        truth.local_rotations()[:, :22], default_rest_joints(scale, body_only=True), truth.pelvis_w
     )
     return hip_centred(
         np.einsum("tji,tkj->tki", np.asarray(truth.cam_R, float), keypoints_3d(grot, pos, scale))

@@ -22,13 +22,13 @@ from training.simulation import (
 )
 from training.simulation.augment import clip_quaternions
 from training.synthetic import (
-    default_rest_joints,
     synthetic_clips,
     synthetic_motion,
     upright_facing,
 )
 from watch_blender.core import window_spec as spec
 from watch_blender.core.cliff import BOX_SCALE, weak_cam_to_translation
+from watch_blender.core.default_body import default_rest_joints
 from watch_blender.core.errors import InputFormatError
 from watch_blender.core.geometry import (
     matrix_to_6d,
@@ -252,7 +252,7 @@ def test_mirroring_inside_the_sampler_mirrors_the_window(walk):
 
 def test_planted_foot_is_static_and_swinging_foot_is_not():
     n, fps = 90, 30.0
-    rest = default_rest_joints()
+    rest = default_rest_joints(body_only=True)
     rot = np.repeat(np.eye(3)[None, None], n, 0).repeat(22, 1)
     rot[:, 0] = upright_facing(0.4)
     swing = 0.6 * np.sin(2 * np.pi * 1.0 * np.arange(n) / fps)
@@ -351,7 +351,7 @@ def test_augmentation_varies_scale_speed_and_cameras():
     scales = np.array([w["body_scale"][0, 0] for w in ws])
     assert scales.std() > 0.02
     np.testing.assert_allclose([w["rest_joints"][16, 0] / w["body_scale"][0, 0] for w in ws[:5]],
-                               abs(default_rest_joints()[16, 0]), rtol=1e-5)  # fmt: skip
+                               abs(default_rest_joints(body_only=True)[16, 0]), rtol=1e-5)  # fmt: skip
     assert len({int(w["camera_kind"]) for w in ws}) == len(CAMERA_KIND_NAMES)
     assert any(bool(w["mirrored"]) for w in ws) and not all(bool(w["mirrored"]) for w in ws)
     assert len({float(w["speed"]) for w in ws}) > 10
@@ -394,7 +394,7 @@ def test_torch_datasets_seed_workers_apart():
 def test_keypoints_follow_the_posed_skeleton():
     rng = np.random.default_rng(0)
     rot = random_rotations(22 * 4, rng).reshape(4, 22, 3, 3)
-    g, pos = forward_kinematics(rot, default_rest_joints(), np.zeros((4, 3)))
+    g, pos = forward_kinematics(rot, default_rest_joints(body_only=True), np.zeros((4, 3)))
     kp = keypoints_3d(g, pos, 1.0)
     assert kp.shape == (4, 21, 3)
     for k, j in KP_ON_JOINT.items():

@@ -45,11 +45,6 @@ STATIC_SPEED = 0.15  # m/s: contact label threshold (supp. B.4)
 PELVIS_HEIGHT = 0.95  # roughly, for aiming cameras
 
 
-def default_rest_joints(scale: float = 1.0) -> np.ndarray:
-    """(22, 3) rest joints in S: core.default_body's skeleton (the bundled asset), times ``scale``."""
-    return default_body.default_rest_joints()[:22] * scale
-
-
 def upright_facing(heading: np.ndarray | float) -> np.ndarray:
     """R_hw of an upright body facing W's horizontal direction (sin h, 0, cos h) -> (..., 3, 3).
 
@@ -125,7 +120,7 @@ def _walk(
     local[:, 15] = rot_y(0.3 * np.sin(0.3 * t + rng.uniform(0, 6)))
     forward = np.einsum("tij,j->ti", rot_y(yaw), [0.0, 0.0, -1.0])  # R_hw e_z
     pelvis = np.cumsum(forward * speed / fps, axis=0)
-    rest = default_rest_joints(scale)
+    rest = default_body.default_rest_joints(scale, body_only=True)
     pelvis[:, 1] = -rest[0, 1] - 0.02 * np.abs(np.sin(phase)) * min(speed, 1.6)
     return {"local_rot": local, "pelvis_w": pelvis, "rest_joints": rest}
 
@@ -249,7 +244,7 @@ def film(
     yaw_c = yaw_angle(heading_rates(R_rp_cam, dR_cam))
     speed = np.linalg.norm(np.diff(joints_w[:, list(CONTACT_JOINTS)], axis=0), axis=-1) * NET_FPS
     speed = np.concatenate([speed, speed[-1:]], 0) if T > 1 else np.zeros((1, 6))
-    ref = default_rest_joints()
+    ref = default_body.default_rest_joints(body_only=True)
     scale = float(
         motion.get("body_scale", np.linalg.norm(rest[15] - rest[7]) / np.linalg.norm(ref[15] - ref[7]))
     )

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from watch_blender.core.default_body import default_rest_joints
 from watch_blender.core.errors import InputFormatError
 from watch_blender.core.frames import B_TO_W, W_TO_B
 from watch_blender.core.geometry import axis_angle_to_matrix
@@ -46,8 +47,6 @@ def load_amass_npz(path: str | Path, default_rest: np.ndarray | None = None) -> 
     if not fps > 0:
         raise InputFormatError(f"{path}: mocap_framerate is {fps}.")
     if default_rest is None:
-        from watch_blender.core.default_body import default_rest_joints
-
         default_rest = default_rest_joints()
     rest = np.asarray(default_rest, dtype=np.float64)[:NUM_BODY_JOINTS]
     local_b = axis_angle_to_matrix(poses[:, : 3 * NUM_BODY_JOINTS].reshape(T, NUM_BODY_JOINTS, 3))

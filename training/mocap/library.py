@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from watch_blender.core.default_body import default_rest_joints
 from watch_blender.core.errors import InputFormatError
 from watch_blender.core.geometry import matrix_to_quat, quat_continuous, quat_to_matrix
 from watch_blender.core.progress import CancelToken, ProgressFn, no_progress
@@ -304,8 +305,6 @@ def build_motion_cache(
 
     workers: processes (2 is right on the shared 2-core machine; 1 runs in this process).
     """
-    from watch_blender.core.default_body import default_rest_joints
-
     cancel = cancel or CancelToken()
     sources = discover_sources(data_dir)
     if not sources:
@@ -387,8 +386,6 @@ def load_motion_cache(
     if split not in (*SPLITS, "all"):
         raise InputFormatError(f"Unknown split {split!r}; use 'train', 'val', 'test' or 'all'.")
     if data_dir is not None:
-        from watch_blender.core.default_body import default_rest_joints
-
         path = Path(cache_dir) / INDEX_NAME
         fresh = path.is_file() and json.loads(path.read_text()).get("stamp") == rest_stamp(
             default_rest_joints()

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from watch_blender.core.default_body import default_rest_joints
 from watch_blender.core.errors import InputFormatError
 from watch_blender.core.frames import B_TO_W
 from watch_blender.core.geometry import axis_angle_to_matrix, resample_linear, resample_rotations
@@ -449,8 +450,6 @@ def retarget(
     the joint map (default: detected from the names); body_scale: force a scale instead of fitting.
     """
     if default_rest is None:
-        from watch_blender.core.default_body import default_rest_joints
-
         default_rest = default_rest_joints()
     default_rest = np.asarray(default_rest, dtype=np.float64)
     if default_rest.shape[0] < J:

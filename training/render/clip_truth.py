@@ -165,10 +165,9 @@ def truth_at_net_rate(truth: Result):
     from ..metrics import net_rate_step
     from ..simulation import Motion
     from ..simulation.cameras import CameraTrack, Intrinsics
-    from ..synthetic import default_rest_joints as rest_22
 
     k = slice(None, None, net_rate_step(float(truth.mocap_framerate)))
-    rest = rest_22(float(truth.body_scale))
+    rest = default_rest_joints(float(truth.body_scale), body_only=True)
     motion = Motion(truth.local_rotations()[k, :22], truth.pelvis_w[k], rest, float(truth.body_scale))
     size = np.asarray(truth.image_size).astype(int)
     intr = Intrinsics(float(truth.focal_px), int(size[0]), int(size[1]))

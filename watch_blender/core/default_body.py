@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ModelFileError
-from .skeleton import NUM_JOINTS
+from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS
 
 ASSET_PATH = Path(__file__).resolve().parent / "assets" / "default_body.npz"
 
@@ -74,9 +74,12 @@ def load_default_body() -> DefaultBody:
     return _load(str(ASSET_PATH))
 
 
-def default_rest_joints() -> np.ndarray:
-    """(55, 3) float64 rest joint positions of the default skeleton in S, metres (a fresh copy)."""
-    return load_default_body().rest_joints.copy()
+def default_rest_joints(scale: float = 1.0, body_only: bool = False) -> np.ndarray:
+    """(55, 3) float64 rest joint positions of the default skeleton in S, metres, times ``scale``
+    (a fresh array). body_only: the first NUM_BODY_JOINTS only, (22, 3): the joints the network
+    animates (the training's and the harnesses' skeleton)."""
+    rest = load_default_body().rest_joints
+    return (rest[:NUM_BODY_JOINTS] if body_only else rest) * float(scale)
 
 
 def default_height() -> float:
