@@ -20,7 +20,7 @@ from .perception import camera_sources
 from .perception.camera_motion import CameraMotion
 from .perception.frontend import Observations, run_frontend
 from .perception.intrinsics import resolve_focal_px
-from .perception.video import probe_video, resolve_frame_range
+from .perception.video import VideoInfo, probe_video, resolve_frame_range
 from .progress import CancelToken, ProgressFn, no_progress, scaled
 from .result import Result, result_from_world
 
@@ -38,6 +38,17 @@ def focal_from_options(options: ImportOptions, width: int, height: int) -> float
 
         return fov_to_focal(math.radians(float(options.fov_deg)), width)
     return None
+
+
+def frame_range_from_options(options: ImportOptions, frame_count: int) -> tuple[int, int]:
+    """The import's video frames (start, stop), stop exclusive: the options' frame_start..frame_end
+    (None: to the end) clipped to the video's ``frame_count``; VideoError for an empty range.
+
+    The one place a range is decided (observe, and the scene-camera operator, which samples the
+    camera over it before the import runs); everything below takes the answer as given.
+    """
+    end = options.frame_end if options.frame_end is not None else frame_count
+    return resolve_frame_range(frame_count, (options.frame_start, end))
 
 
 def camera_source_from_options(
@@ -78,15 +89,16 @@ def observe(
     progress: ProgressFn = no_progress,
     cancel: CancelToken | None = None,
     keypoints_file: str | None = None,
+    info: VideoInfo | None = None,
 ) -> Observations:
-    """The perception stage with the user's options: focal length, frame range, camera source, person."""
+    """The perception stage with the user's options: focal length, frame range, camera source, person.
+
+    info: the video's probe_video when the caller has it (the import probes the file once); else
+    probed here. The frame range and the focal length are decided here and passed down.
+    """
     video_path = os.fspath(video_path)
-    info = probe_video(video_path)
-    frame_range = (
-        options.frame_start,
-        options.frame_end if options.frame_end is not None else info.frame_count,
-    )
-    start, stop = resolve_frame_range(info.frame_count, frame_range)
+    info = info if info is not None else probe_video(video_path)
+    start, stop = frame_range_from_options(options, info.frame_count)
     # the focal length is decided here once: the camera sources and the front end take it as given
     focal = resolve_focal_px(focal_from_options(options, info.width, info.height), info.width, info.height)
     source = camera_source_from_options(options, stop - start, info.fps, focal[0], start)
@@ -110,8 +122,12 @@ def run_pipeline(
     cancel: CancelToken | None = None,
     model: ModelFile | str | os.PathLike | None = None,
     keypoints_file: str | None = None,
+    info: VideoInfo | None = None,
 ) -> Result:
     """The whole chain for one video. Raises a core.errors.WatchError subclass on bad input.
+
+    ``info``: the video's probe_video when the caller has it already (addon.api's imports, the
+    scene-camera operator), so that an import probes the file once.
 
     ``options.threads`` (0: all cores) sets OpenCV's threads for the call (restored afterwards) and
     the network's onnxruntime threads when ``model`` is not an opened ModelFile. The Result is a
@@ -124,21 +140,28 @@ def run_pipeline(
     import_onnxruntime()  # before anything loads it: no '.ses' file in the temp folder
     threads = int(options.threads or 0)
     if not threads:
-        return _run(video_path, options, progress, cancel, model, keypoints_file)
+        return _run(video_path, options, progress, cancel, model, keypoints_file, info)
     import cv2
 
     cv_threads = cv2.getNumThreads()
     cv2.setNumThreads(threads)
     try:
-        return _run(video_path, options, progress, cancel, model, keypoints_file)
+        return _run(video_path, options, progress, cancel, model, keypoints_file, info)
     finally:
         cv2.setNumThreads(cv_threads)
 
 
 def _run(
-    video_path, options: ImportOptions, progress: ProgressFn, cancel: CancelToken, model, keypoints_file
+    video_path,
+    options: ImportOptions,
+    progress: ProgressFn,
+    cancel: CancelToken,
+    model,
+    keypoints_file,
+    info: VideoInfo | None,
 ):
-    obs = observe(video_path, options, scaled(progress, 0.0, _PERCEPTION_SHARE), cancel, keypoints_file)
+    perception = scaled(progress, 0.0, _PERCEPTION_SHARE)
+    obs = observe(video_path, options, perception, cancel, keypoints_file, info)
     cancel.check()
     runner = WatchRunner(model, threads=int(options.threads or 0))
     kwargs = predict(

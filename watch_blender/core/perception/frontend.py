@@ -36,7 +36,7 @@ from .intrinsics import resolve_focal_px
 from .keypoint_correction import correct_keypoints
 from .keypoint_files import keypoints_for_frames, load_keypoints
 from .person_track import parse_person, person_index_error, select_person
-from .video import VideoInfo, iter_frames, probe_video, resolve_frame_range
+from .video import VideoInfo, check_frame_range, iter_frames, probe_video
 
 _QUEUE_FRAMES = 8
 _READ_SHARE = 0.9  # of the progress bar: reading + detection + tracking; the rest is solving
@@ -254,6 +254,8 @@ def run_frontend(
 ) -> Observations:
     """Read the video once and measure the person and the camera.
 
+    frame_range: a resolved (start, stop), stop exclusive, as core.pipeline.observe decides it from
+    the user's options (perception.video.resolve_frame_range); None for the whole video.
     camera_source: 'estimate' (from the video), 'static' (tripod), or a CameraMotion from
     core.perception.camera_sources (gyro CSV, an existing camera) covering exactly the range.
     keypoints_file: a COCO-17 .npz/.json (core.perception.keypoint_files) instead of BlazePose.
@@ -270,8 +272,8 @@ def run_frontend(
     cancel = cancel or CancelToken()
     person = parse_person(person)  # a bad value fails before the video is opened
     t_start = time.perf_counter()
-    info = info or probe_video(video_path)
-    start, stop = resolve_frame_range(info.frame_count, frame_range)
+    info = info if info is not None else probe_video(video_path)
+    start, stop = check_frame_range(info.frame_count, frame_range)
     W, H = info.width, info.height
     f, guessed = focal if focal is not None else resolve_focal_px(focal_px, W, H)
     if not (isinstance(camera_source, CameraMotion) or camera_source in ("estimate", "static")):

@@ -132,7 +132,9 @@ def probe_video(path: str | os.PathLike) -> VideoInfo:
 def resolve_frame_range(frame_count: int, frame_range: tuple[int, int] | None) -> tuple[int, int]:
     """(start, stop) with stop exclusive, clipped to the video; None means the whole video.
 
-    ``stop`` may be None or -1 for "to the end". Raises VideoError for an empty range.
+    ``stop`` may be None or -1 for "to the end". Raises VideoError for an empty range. The one
+    decision about a user's range (core.pipeline.frame_range_from_options calls it); the readers
+    below take its answer as given (check_frame_range).
     """
     if frame_range is None:
         return 0, frame_count
@@ -142,6 +144,21 @@ def resolve_frame_range(frame_count: int, frame_range: tuple[int, int] | None) -
     if start < 0 or start >= stop:
         raise VideoError(
             f"Frame range {frame_range} is empty for a video of {frame_count} frames. "
+            f"Choose start < stop within 0..{frame_count}."
+        )
+    return start, stop
+
+
+def check_frame_range(frame_count: int, frame_range: tuple[int, int] | None) -> tuple[int, int]:
+    """A resolved ``(start, stop)`` (resolve_frame_range's answer) checked to lie in the video:
+    0 <= start < stop <= frame_count, else VideoError. None is the whole video. Nothing is clipped
+    or defaulted here: a range is decided once, by resolve_frame_range, and passed down."""
+    if frame_range is None:
+        return 0, frame_count
+    start, stop = (int(v) for v in frame_range)
+    if not 0 <= start < stop <= frame_count:
+        raise VideoError(
+            f"Frame range {tuple(frame_range)} is not within the video's {frame_count} frames. "
             f"Choose start < stop within 0..{frame_count}."
         )
     return start, stop
@@ -158,14 +175,17 @@ def iter_frames(
 ) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(frame_index, frame_bgr (H, W, 3) uint8)`` over ``frame_range``, one at a time.
 
+    ``frame_range``: a resolved (start, stop), stop exclusive (resolve_frame_range), or None for the
+    whole video. ``info``: the video's probe_video, when the caller has it (no second probe).
+
     ``times_ms``: a list that receives each yielded frame's presentation time (ms, the container's
     timestamps: a variable-rate video's frames are not evenly spaced).
 
     Stops early (without error) if the file ends before the stated frame count; raises
     VideoError if no frame at all decodes, Cancelled when ``cancel`` is set.
     """
-    info = info or probe_video(path)
-    start, stop = resolve_frame_range(info.frame_count, frame_range)
+    info = info if info is not None else probe_video(path)
+    start, stop = check_frame_range(info.frame_count, frame_range)
     cap = _open(info.path)
     try:
         if start > 0:
