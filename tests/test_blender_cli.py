@@ -147,7 +147,7 @@ def test_video_import_runs_the_pipeline_or_says_why_not(watch_command, tmp_path,
     assert rc == 1 and "[watch] error:" in err
 
 
-def _fake_pipeline(video_path, options, progress_fn, cancel):
+def _fake_pipeline(video_path, options, progress_fn, cancel, info=None):
     progress_fn("model", 1.0)
     n = int(cv2.VideoCapture(video_path).get(cv2.CAP_PROP_FRAME_COUNT))
     return known_result(T=n, seed=n, source=os.path.basename(video_path))
@@ -212,7 +212,7 @@ def test_a_new_blend_holds_the_import_only_unless_into_current(watch_command, ta
 def test_foot_options_reach_the_pipeline(watch_command, tmp_path, monkeypatch):
     seen = []
 
-    def fake(video_path, options, progress_fn, cancel):
+    def fake(video_path, options, progress_fn, cancel, info=None):
         seen.append((options.foot_lock, options.pin_feet, options.camera_fusion))
         return _fake_pipeline(video_path, options, progress_fn, cancel)
 
@@ -228,7 +228,7 @@ def test_foot_options_reach_the_pipeline(watch_command, tmp_path, monkeypatch):
 def test_the_person_option_reaches_the_pipeline(watch_command, tmp_path, monkeypatch, capsys):
     seen = []
 
-    def fake(video_path, options, progress_fn, cancel):
+    def fake(video_path, options, progress_fn, cancel, info=None):
         seen.append(options.person)
         return _fake_pipeline(video_path, options, progress_fn, cancel)
 

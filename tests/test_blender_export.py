@@ -122,7 +122,7 @@ def test_preference_defaults_reach_the_operator_and_the_api(tmp_path, monkeypatc
         assert preferences.default_pin_feet() is True and preferences.default_camera_fusion() is False
         seen = {}
 
-        def fake(path, options, progress_fn, cancel):
+        def fake(path, options, progress_fn, cancel, info=None):
             seen["threads"] = options.threads
             return known_result(T=8, source=os.path.basename(path))
 

@@ -38,7 +38,7 @@ def _fresh():
 def _fake_pipeline(T=24, seed=3):
     calls = []
 
-    def run(video_path, options, progress_fn, cancel):
+    def run(video_path, options, progress_fn, cancel, info=None):
         calls.append((video_path, options))
         for k in range(4):
             progress_fn("model", k / 3)

@@ -450,7 +450,7 @@ def _listing(folder) -> dict:
     return {p.name: p.read_bytes() for p in Path(folder).iterdir() if p.is_file()}
 
 
-def _slow_pipeline(video_path, options, progress_fn, cancel):
+def _slow_pipeline(video_path, options, progress_fn, cancel, info=None):
     for _ in range(2000):  # 20 s unless cancelled
         progress_fn("Reading video", 0.1)
         time.sleep(0.01)
@@ -533,7 +533,7 @@ def test_python_dash_m_stops_on_ctrl_c(take, tmp_path):
     _, npz, video = take
     code = (
         "import sys, time; from watch_blender.addon import cli, job_runner\n"
-        "def slow(v, o, p, c):\n"
+        "def slow(v, o, p, c, info=None):\n"
         "    while True:\n"
         "        p('Reading video', 0.1); time.sleep(0.01)\n"
         "job_runner.run_pipeline = slow\n"
@@ -575,7 +575,7 @@ def test_bad_output_paths_fail_before_the_analysis(
 
     _, _, video = take
     calls = []
-    monkeypatch.setattr(job_runner, "run_pipeline", lambda *a: calls.append(a))
+    monkeypatch.setattr(job_runner, "run_pipeline", lambda *a, **k: calls.append(a))
     before = _listing(tmp_path)
     argv = ["import", video, "--save-result", str(tmp_path / "kept.npz")] * ("--save-result" not in args)
     argv = (argv or ["import", video]) + [a.replace("{tmp}", str(tmp_path)) for a in args]

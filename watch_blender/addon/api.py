@@ -111,6 +111,7 @@ def import_result(
     saved_as: str | None = None,
     empty_scene: bool = False,
     bvh_up: str = "Z",
+    video_info=None,
     _outputs: outputs.Outputs | None = None,
 ) -> dict:
     """Build the scene of a Result (a .npz path or a Result) in the current Blender file.
@@ -124,7 +125,8 @@ def import_result(
     do not render). export_bvh / export_fbx: also write the armature's motion there
     (addon.export; bvh_up 'Y' for the usual Y-up BVH axes). camera_source and seconds_before (time already spent, e.g. in the
     pipeline) go into the import's summary (addon.import_summary), and so does saved_as,
-    the .npz that holds ``result`` when it is given as a Result.
+    the .npz that holds ``result`` when it is given as a Result. video_info: video_path's
+    core.safe_paths.probe_local_video when the caller has it (import_video: not probed again).
 
     Every output path is checked before anything else (addon.outputs): a folder, a wrong
     extension or an unwritable place fails at once; the files are written to temporaries and moved
@@ -137,7 +139,8 @@ def import_result(
                 result, video_path=video_path, mesh=mesh, smplx_model_path=smplx_model_path,
                 collection_name=collection_name, progress_fn=progress_fn, cancel=cancel,
                 legacy_actions=legacy_actions, camera_source=camera_source, seconds_before=seconds_before,
-                saved_as=saved_as, empty_scene=empty_scene, bvh_up=bvh_up, _outputs=plan,
+                saved_as=saved_as, empty_scene=empty_scene, bvh_up=bvh_up, video_info=video_info,
+                _outputs=plan,
                 **_plan_outputs(plan, out=out, render=render, export_bvh=export_bvh, export_fbx=export_fbx),
             )  # fmt: skip
             plan.commit(cancel)
@@ -151,7 +154,8 @@ def import_result(
         result_path = os.fspath(result)
         progress_fn("load result", 0.0)
         result = result_io.load_result(result_path)
-    video = scene_build.resolve_video(result, video_path, result_path)  # VideoError for a bad video_path
+    # VideoError for a bad video_path
+    video = scene_build.resolve_video(result, video_path, result_path, info=video_info)
     if render and mesh == "NONE":
         mesh = "DEFAULT"
     if render and video is None:
@@ -202,12 +206,18 @@ def analyse_video(
     options: options_mod.ImportOptions,
     progress_fn: progress.ProgressFn = progress.no_progress,
     cancel: progress.CancelToken | None = None,
+    info=None,
 ) -> result_io.Result:
-    """Video -> Result with the pipeline (no bpy involved; safe in a worker thread)."""
+    """Video -> Result with the pipeline (no bpy involved; safe in a worker thread).
+
+    info: the video's core.safe_paths.probe_local_video when the caller has it (an import that
+    also builds the scene probes the file once and passes it here and to import_result).
+    """
     from ..core import safe_paths
 
     safe_paths.check_local_file(path, "video file", errors.VideoError)
-    return job_runner.run_pipeline(path, options.validate(), progress_fn, cancel or progress.CancelToken())
+    cancel = cancel or progress.CancelToken()
+    return job_runner.run_pipeline(path, options.validate(), progress_fn, cancel, info=info)
 
 
 def import_video(
@@ -251,10 +261,14 @@ def import_video(
             opts.validate()
         progress_fn = _cancellable(progress_fn, cancel)
         t0 = time.monotonic()
+        video_info = None  # the video is probed once: here, when the pipeline reads it
         if result is not None:
             res = result_io.load_result(result)
         else:
-            res = analyse_video(path, opts, progress_fn, cancel)
+            from ..core import safe_paths
+
+            video_info = safe_paths.probe_local_video(path, "video file")
+            res = analyse_video(path, opts, progress_fn, cancel, info=video_info)
         timings = {"pipeline": time.monotonic() - t0}
         save_result = paths["save_result"]
         if save_result:
@@ -276,6 +290,7 @@ def import_video(
             saved_as=save_result or result,
             empty_scene=empty_scene,
             bvh_up=bvh_up,
+            video_info=video_info,
             _outputs=plan,
         )
         plan.commit(cancel)

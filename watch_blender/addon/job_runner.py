@@ -21,10 +21,11 @@ Work = Callable[[progress.ProgressFn, progress.CancelToken], Any]
 RUNNING, DONE, FAILED, CANCELLED = "RUNNING", "DONE", "FAILED", "CANCELLED"
 
 
-def run_pipeline(video_path: str, options: options_mod.ImportOptions, progress_fn, cancel):
+def run_pipeline(video_path: str, options: options_mod.ImportOptions, progress_fn, cancel, info=None):
     """core.pipeline.run_pipeline with the options' thread count, model file and keypoints file.
 
     ``threads`` go to onnxruntime (the network's session) and OpenCV (restored afterwards).
+    ``info``: the video's VideoInfo when the import has probed it (passed down, not probed again).
     """
     from ..core import ort_quiet, pipeline
     from ..core.model import model_file
@@ -43,7 +44,7 @@ def run_pipeline(video_path: str, options: options_mod.ImportOptions, progress_f
     try:
         return pipeline.run_pipeline(
             video_path, options, progress_fn, cancel, model=model,
-            keypoints_file=options.keypoints_file,
+            keypoints_file=options.keypoints_file, info=info,
         )  # fmt: skip
     finally:
         cv2.setNumThreads(cv_threads)

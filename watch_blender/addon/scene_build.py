@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import bpy
 import numpy as np
@@ -18,6 +19,9 @@ from ..core import blender_pose, errors, frames, geometry, progress, skeleton
 from ..core import result as result_io
 from . import body_mesh
 from .animation_keys import ActionWriter
+
+if TYPE_CHECKING:  # the video reader (OpenCV) is loaded when an import needs it, not with the add-on
+    from ..core.perception.video import VideoInfo
 
 SENSOR_WIDTH_MM = frames.DEFAULT_SENSOR_WIDTH_MM
 PROP_CONFIDENCE = "watch_confidence"
@@ -99,17 +103,27 @@ def video_stem(result: result_io.Result) -> str:
 
 
 def resolve_video(
-    result: result_io.Result, video_path: str | None, result_path: str | None = None
+    result: result_io.Result,
+    video_path: str | None,
+    result_path: str | None = None,
+    info: VideoInfo | None = None,
 ) -> str | None:
     """The video file behind a Result: the given path (it must be a local video file: VideoError
     otherwise), else ``source`` if it is one, else a file of that name beside the Result file; None
     when none is found (the scene is built without a plate). A ``source`` is untrusted (it comes
     from the file): it is used only if it is an existing regular local file that decodes as video,
-    never a network (UNC) path or URL (core.safe_paths)."""
+    never a network (UNC) path or URL (core.safe_paths).
+
+    info: video_path's probe (core.safe_paths.probe_local_video) when the import has it: the file
+    decoded already, so it is only checked to be a local file, not probed a second time.
+    """
     from ..core import safe_paths as safe
 
     if video_path:
-        return safe.check_local_video(video_path)
+        path = safe.check_local_file(video_path, "video", errors.VideoError)  # no UNC path or URL
+        if info is not None and os.path.abspath(info.path) == path:
+            return path
+        return safe.check_local_video(path)
     beside = None
     if result_path and result.source and not safe.is_remote_path(result.source):
         name = os.path.basename(result.source.replace("\\", "/"))

@@ -12,8 +12,12 @@ from __future__ import annotations
 import os
 import re
 import stat
+from typing import TYPE_CHECKING
 
 from .errors import VideoError, WatchError
+
+if TYPE_CHECKING:
+    from .perception.video import VideoInfo
 
 _SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]+:")  # two letters at least: C:\ is a drive
 
@@ -46,13 +50,18 @@ def check_local_file(path: str | os.PathLike, what: str, error: type[WatchError]
     return os.path.abspath(p)
 
 
-def check_local_video(path: str | os.PathLike, what: str = "video") -> str:
-    """check_local_file, and the file must decode as a video (its first frame is read)."""
+def probe_local_video(path: str | os.PathLike, what: str = "video") -> VideoInfo:
+    """check_local_file, then the file's probe_video (it must decode as a video: its first frame is
+    read); ``.path`` is absolute. An import calls this once and passes the VideoInfo down."""
     p = check_local_file(path, what, VideoError)
     from .perception.video import probe_video
 
-    probe_video(p)
-    return p
+    return probe_video(p)
+
+
+def check_local_video(path: str | os.PathLike, what: str = "video") -> str:
+    """probe_local_video's absolute path, for callers that need only to know the file is a video."""
+    return probe_local_video(path, what).path
 
 
 def local_video_or_none(path: str | os.PathLike | None) -> str | None:

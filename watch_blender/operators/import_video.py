@@ -48,6 +48,16 @@ PERSON_ITEMS = [
 ]
 
 
+def _analyse(path: str, opts: options_mod.ImportOptions, info, progress_fn, cancel):
+    """(the video's VideoInfo, its Result): the video probed here unless import_options did (the
+    scene camera), then passed down to the pipeline and to the scene, so an import probes it once."""
+    from ..core import safe_paths
+
+    if info is None:
+        info = safe_paths.probe_local_video(path, "video file")
+    return info, api.analyse_video(path, opts, progress_fn, cancel, info=info)
+
+
 def person_option(mode: str, index: int) -> str | int:
     """ImportOptions.person from the operator's Person menu and index: 'largest', 'central' or the index."""
     return index if mode == "INDEX" else mode.lower()
@@ -131,6 +141,7 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
     _job = None
     _timer = None
     _opts = None
+    _info = None  # the video's VideoInfo: probed once per import (import_options or _analyse)
     _t0 = 0.0
 
     def draw(self, context):
@@ -173,6 +184,9 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
         return ImportHelper.invoke(self, context, event)
 
     def import_options(self, context) -> options_mod.ImportOptions:
+        """The dialog's options; with the scene camera, its track over the import's frame range
+        (the video is probed for it: ``_info``, passed down so that the import probes it once)."""
+        self._info = None
         opts = options_mod.ImportOptions(
             frame_start=self.frame_start,
             frame_end=self.frame_end or None,
@@ -195,21 +209,22 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
                 raise errors.InputFormatError(
                     f"'{self.camera_object}' is not a camera object; pick the scene camera."
                 )
+            from ..core import pipeline
             from ..core.perception import video
 
-            info = video.probe_video(self.filepath)
-            start, end = video.resolve_frame_range(
-                info.frame_count, (opts.frame_start, opts.frame_end or info.frame_count)
-            )
+            info = self._info = video.probe_video(self.filepath)
+            start, end = pipeline.frame_range_from_options(opts, info.frame_count)
             opts.camera_rotations_w, opts.camera_positions_w = api.scene_camera_track(cam, end - start)
             if opts.focal_px is None and opts.fov_deg is None:
                 opts.focal_px = frames.lens_to_focal(cam.data.lens, info.width, cam.data.sensor_width)
         return opts.validate()
 
-    def _build(self, context, result):
+    def _build(self, context, analysed):
+        video_info, result = analysed
         info = api.import_result(
             result,
             video_path=self.filepath,
+            video_info=video_info,
             mesh=self._opts.mesh,
             smplx_model_path=self._opts.smplx_model_path,
             collection_name=self._opts.collection_name,
@@ -229,16 +244,16 @@ class WATCH_OT_import_video(bpy.types.Operator, ImportHelper, _SceneOptions):
             if bpy.app.background or context.window is None:
                 printer = job_runner.ProgressPrinter()
                 try:
-                    result = api.analyse_video(self.filepath, self._opts, printer)
+                    analysed = _analyse(self.filepath, self._opts, self._info, printer, None)
                 finally:
                     printer.end()
-                self._build(context, result)
+                self._build(context, analysed)
                 return {"FINISHED"}
         except errors.WatchError as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
-        path, opts = self.filepath, self._opts
-        self._job = job_runner.Job(lambda p, c: api.analyse_video(path, opts, p, c)).start()
+        path, opts, info = self.filepath, self._opts, self._info
+        self._job = job_runner.Job(lambda p, c: _analyse(path, opts, info, p, c)).start()
         job_runner.ACTIVE_JOBS.append(self._job)
         wm = context.window_manager
         self._timer = wm.event_timer_add(_TIMER_S, window=context.window)
