@@ -38,8 +38,8 @@ VARIANTS: list[tuple[str, dict | None]] = [
     ("SLIDE_SCALE 0.04", {(solve, "SLIDE_SCALE"): 0.04}),
     ("STANCE_ITERATIONS 1", {(solve, "STANCE_ITERATIONS"): 1}),
     ("PELVIS_STEP 0.05", {(solve, "PELVIS_STEP"): 0.05}),
-    ("DEPTH 0.15", {(fusion, "DEPTH"): 0.15}),
-    ("DEPTH 0.6", {(fusion, "DEPTH"): 0.6}),
+    ("DEPTH 0.15", {(solve, "DEPTH"): 0.15}),
+    ("DEPTH 0.6", {(solve, "DEPTH"): 0.6}),
     ("LATERAL 0.02", {(fusion, "LATERAL"): 0.02}),
     ("ACCEL 0.01", {(solve, "ACCEL"): 0.01}),
     ("ACCEL_FLIGHT 0.02", {(solve, "ACCEL_FLIGHT"): 0.02}),
@@ -64,6 +64,9 @@ VARIANTS: list[tuple[str, dict | None]] = [
         "STANCE 0.008, ACCEL_FLIGHT 0.01, FLOOR_BAND 0.05",
         {(solve, "STANCE_STEP"): 0.008, (solve, "ACCEL_FLIGHT"): 0.01, (solve, "FLOOR_BAND"): 0.05},
     ),
+    ("DEPTH 0.3 (the earlier fusion's)", {(solve, "DEPTH"): 0.3}),
+    ("DEPTH 0.05", {(solve, "DEPTH"): 0.05}),
+    ("DEPTH 0.025", {(solve, "DEPTH"): 0.025}),
 ]
 METRICS = ("W-MPJPE100", "WA-MPJPE100", "PA-MPJPE", "Jitter", "FootSliding", "ContactP", "ContactR")
 HARNESS = ("agreement_pct", "floor_spread_cm", "floor_drift_cm", "stance_speed_cms", "speed_p90_ms")

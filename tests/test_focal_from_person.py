@@ -173,3 +173,11 @@ def test_frontend_takes_the_focal_length_from_the_person(tmp_path):
         video, (0, 90), focal_px=300.0, keypoints_file=str(tmp_path / "kp.npz"), camera_source="static"
     )
     assert given.focal_source == "given" and given.focal_px == 300.0
+    assert not any("field of view" in w for w in obs.warnings + given.warnings)
+    # a person who stays at one depth on a level camera cannot tell: the guess, said
+    level = walker_keypoints(900.0, 0.0, 1.5, **WALK)
+    level[..., :2] *= scale
+    np.savez(tmp_path / "level.npz", keypoints=level[:, :17])
+    guessed = run_frontend(video, keypoints_file=str(tmp_path / "level.npz"), camera_source="static")
+    assert guessed.focal_source == "image-size guess"
+    assert any("47 degree horizontal field of view" in w and "--fov" in w for w in guessed.warnings)

@@ -202,3 +202,33 @@ def test_roll_pitch_made_consistent_with_the_measured_rotation() -> None:
     g_true = np.swapaxes(R_true, -1, -2) @ [0.0, 1.0, 0.0]
     err = [_angle(R_rp[t, 1], g_true[t]) for t in range(T)]
     assert max(err) < 1.0  # 4 deg of per-frame wander averaged out
+
+
+def test_the_picture_carries_a_walk_toward_the_camera_that_the_legs_swing_short(monkeypatch) -> None:
+    """Toward the camera the network's legs swing short (hips and knees at half their angles here),
+    so planted feet alone carry the body too short a way; the picture's depth rows (ground_solve.DEPTH,
+    tighter than the earlier fusion's 0.3) hold the walk where the depth is right (depth_scale 1)."""
+    from watch_blender.core.geometry import axis_angle_to_matrix, matrix_to_axis_angle
+    from watch_blender.core.model import ground_solve
+
+    truth = walk()
+    centre = np.array([0.3, 0.0, 6.0])
+    turn = rot_y(np.pi / 2)  # the sample walks across the view: turned, it walks in depth
+    local = truth["local_rot"].copy()
+    local[:, 0] = turn @ local[:, 0]
+    for j in (1, 2, 4, 5):  # hips and knees
+        local[:, j] = axis_angle_to_matrix(0.5 * matrix_to_axis_angle(local[:, j]))
+    toward = {**truth, "local_rot": local, "pelvis_w": (truth["pelvis_w"] - centre) @ turn.T + centre}
+    assert np.ptp(toward["pelvis_w"][:, 2]) > 2.0
+
+    def travel() -> float:
+        dec, _ = as_network(toward, 0.0, 1.0)
+        T = len(dec)
+        still = np.broadcast_to(np.eye(3), (T, 3, 3))
+        ground_motion(dec, REST, still, None, np.zeros((T, 4)), feet=True, picture=True)
+        return path_length(dec.pelvis_w) / path_length(toward["pelvis_w"])
+
+    now = travel()
+    monkeypatch.setattr(ground_solve, "DEPTH", 0.3)
+    loose = travel()
+    assert now > 0.65 and now > loose + 0.05, (now, loose)

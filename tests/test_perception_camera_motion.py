@@ -68,6 +68,22 @@ def test_solve_pair_on_projected_points(translate):
         assert np.rad2deg(np.arccos(np.clip(pm.trans_dir @ true_dir, -1, 1))) < 5.0
 
 
+def test_a_few_background_tracks_give_a_rotation_never_a_translation():
+    """A white studio wall leaves a dozen tracks: the essential model on them turned a tripod by up
+    to 2 deg a frame and saw translation; under ``_MIN_ESSENTIAL_TRACKS`` only the rotation is fitted."""
+    from watch_blender.core.perception.camera_motion import _MIN_ESSENTIAL_TRACKS
+
+    K = intrinsics_matrix(F, W, H)
+    X = np.random.default_rng(3).uniform([-6, -3, 2], [6, 1.5, 8], (400, 3))
+    c1 = np.array([0.08, 0.0, 0.05])
+    p0, p1 = _project(X, np.eye(3), np.zeros(3), K), _project(X, np.eye(3), c1, K)
+    for n, translates in ((_MIN_ESSENTIAL_TRACKS - 5, False), (_MIN_ESSENTIAL_TRACKS + 60, True)):
+        rng = np.random.default_rng(4)
+        pm = solve_pair(PairTracks(p0[:n], p1[:n] + rng.normal(0, 0.05, (n, 2))), K, 1.0, rng=rng)
+        assert pm is not None and pm.trans_valid == translates, n
+        assert np.rad2deg(rotation_angle(pm.dR)) < 2.0, n  # the parallax is not taken for a large turn
+
+
 def _pairs(K, steps, c_steps=None, seed=2):
     """Matches of a static scene for a camera turning by ``steps`` (P, 3, 3) and moving ``c_steps``."""
     rng = np.random.default_rng(seed)

@@ -13,6 +13,10 @@ import numpy as np
 from watch_blender.core.errors import NoPersonError
 from watch_blender.core.import_options import ImportOptions
 
+# 2: the camera stage's essential-model bar (core.perception.camera_motion._MIN_ESSENTIAL_TRACKS);
+# caches of another format (1: none stated) were made by another front end and are made again
+CACHE_FORMAT = 2
+
 
 def observations_to_arrays(o) -> dict[str, np.ndarray]:
     """core.perception.frontend.Observations -> the flat arrays that core.model.predict reads."""
@@ -21,7 +25,7 @@ def observations_to_arrays(o) -> dict[str, np.ndarray]:
         "focal_px": np.float64(o.focal_px), "kp2d": o.kp2d, "box": o.box, "lm3d": o.lm3d,
         "lm3d_valid": o.lm3d_valid, "person_valid": o.person_valid, "cam_dR": o.camera.dR,
         "trans_dir": o.camera.trans_dir, "trans_valid": o.camera.trans_valid,
-        "focal_guessed": np.bool_(o.focal_guessed),
+        "focal_guessed": np.bool_(o.focal_guessed), "format": np.int64(CACHE_FORMAT),
     }  # fmt: skip
 
 
@@ -29,11 +33,13 @@ def cached_observations(
     video: str, cache: str, refresh: bool = False
 ) -> tuple[dict[str, np.ndarray] | None, float]:
     """(flat observations, seconds the front end took) of ``video`` with the add-on's default
-    options, read from ``cache`` (.npz) when it is there; (None, seconds) when nobody is found."""
+    options, read from ``cache`` (.npz) when it is there in this ``CACHE_FORMAT``; (None, seconds)
+    when nobody is found."""
     if os.path.isfile(cache) and not refresh:
         with np.load(cache, allow_pickle=False) as z:
             obs = {k: z[k] for k in z.files}
-        return obs, float(obs.pop("seconds"))
+        if int(obs.get("format", 1)) == CACHE_FORMAT:  # an older cache is made again
+            return obs, float(obs.pop("seconds"))
     from watch_blender.core.pipeline import observe
 
     t0 = time.perf_counter()

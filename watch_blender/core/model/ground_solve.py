@@ -19,8 +19,8 @@ standard deviation named:
   between two stances (:func:`flight_steps`);
 - camera steps = the network's camera steps, held still where the front end saw no parallax
   (core.model.trajectory_fusion's rule);
-- the camera-space pelvis ``R_cam_t^T (p_t - c_t) = transl_c_t``, tight across the ray and loose
-  along it (core.model.trajectory_fusion's weights);
+- the camera-space pelvis ``R_cam_t^T (p_t - c_t) = transl_c_t``, tight across the ray
+  (core.model.trajectory_fusion's weights) and ``DEPTH`` x depth along it;
 - c_0 fixed where it is (across the floor only, when the floor fixes its height).
 
 Every row couples at most two neighbouring frames, so the normal equations are block
@@ -70,6 +70,12 @@ ACCEL = 0.005  # m per frame^2: the pelvis's acceleration with a foot planted (3
 ACCEL_FLIGHT = 0.03  # m per frame^2 about GRAVITY with no planted sole: push-off and landing (27 m/s^2)
 GRAVITY = 9.81 / 30.0**2  # m per 30 Hz frame^2
 MAX_FLIGHT_FRAMES = 24  # 0.8 s: no flight of a person lasts longer (a 0.8 m high jump)
+# x depth: the camera-space pelvis along the ray, tighter than the earlier fusion's (0.3). Toward
+# or away from the camera the network's legs swing short, so the planted feet carry the body too
+# short a way and the picture's depth (the box's size) has to hold the walk, though it is only as
+# good as the focal length (validation renders: travel 0.75 -> 0.84, W-MPJPE100 851 -> 689 static,
+# 730 -> 722 moving, for 1.8 / 0.2 mm a frame more foot sliding; docs/GROUNDING.md)
+DEPTH = 0.1
 _ANCHOR = 1e-4  # m
 _TIE = 1e-3  # m: the step state against the pelvis positions
 
@@ -249,7 +255,7 @@ def solve_ground(
     if not picture:  # the camera's own rows alone: its first centre fixes it
         ne.frames(np.zeros(1, int), _select(_C, 1), c[:1], np.full((1, 3), _ANCHOR**-2))
     else:
-        t, tc, w = picture_weights(transl_c, seen)
+        t, tc, w = picture_weights(transl_c, seen, DEPTH)
         Rt = np.swapaxes(np.asarray(R_cam, dtype=np.float64)[t], 1, 2)
         J = np.zeros((len(t), 3, _N))
         J[:, :, _P], J[:, :, _C] = Rt, -Rt

@@ -142,14 +142,16 @@ def camera_still(cam_t: np.ndarray, cue: np.ndarray | None) -> np.ndarray:
     return no_parallax[:-1] & no_parallax[1:] & (speed < STILL_SPEED)
 
 
-def picture_weights(transl_c: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def picture_weights(
+    transl_c: np.ndarray, seen: np.ndarray, depth: float = DEPTH
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rows that hold the body where the picture puts it: (frames t (N,) with the person,
     the camera-space pelvis there (N, 3), the inverse standard deviations (N, 3) of its rows,
-    ``LATERAL`` x depth across the ray and ``DEPTH`` x depth along it)."""
+    ``LATERAL`` x depth across the ray and ``depth`` x depth along it)."""
     t = np.flatnonzero(np.asarray(seen, bool))
     tc = np.asarray(transl_c, dtype=np.float64)[t]
     z = np.maximum(tc[:, 2], _MIN_DEPTH)
-    return t, tc, 1.0 / (z[:, None] * np.array([LATERAL, LATERAL, DEPTH]))
+    return t, tc, 1.0 / (z[:, None] * np.array([LATERAL, LATERAL, depth]))
 
 
 def fuse_trajectories(

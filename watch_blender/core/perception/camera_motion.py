@@ -51,6 +51,10 @@ _ROTATION_PARALLAX_PX = 0.05
 _ROTATION_GAIN = 1.5
 CALIBRATION_PAIRS = 300  # pairs whose tracks are kept until the focal length is measured (~3 MB)
 _MIN_TRACKS = 12
+# the essential model from fewer background matches is noise: on a white studio wall (a dozen
+# tracks on its shading) it turned a tripod 0.05-1.9 deg a frame and "saw" translation on 23 % of
+# the pairs; the rotation-only model (3 parameters) still fits such pairs
+_MIN_ESSENTIAL_TRACKS = 40
 _STATIC_FLOW_PX = 0.15  # px at tracking scale; median background flow of a tripod shot
 _STATIC_FRACTION = 0.95
 
@@ -262,9 +266,14 @@ def solve_pair(
     n_rot = int(inl_rot.sum())
     rot_res = float(np.median(np.linalg.norm(x1[inl_rot] - x0[inl_rot] @ M.T, axis=1))) * f_track
     low_bar = focal_known and rot_res > _ROTATION_PARALLAX_PX
-    if (rot_res > _PARALLAX_PX or low_bar) and len(p0) >= _MIN_TRACKS:
+    if (rot_res > _PARALLAX_PX or low_bar) and len(p0) >= _MIN_ESSENTIAL_TRACKS:
         E, inl = cv2.findEssentialMat(p0, p1, K, method=cv2.USAC_ACCURATE, prob=0.999, threshold=thresh_px)
-        if E is not None and E.shape == (3, 3) and inl is not None and int(inl.sum()) >= _MIN_TRACKS:
+        if (
+            E is not None
+            and E.shape == (3, 3)
+            and inl is not None
+            and int(inl.sum()) >= _MIN_ESSENTIAL_TRACKS
+        ):
             m = inl.ravel() > 0
             e_res = float(np.median(_sampson(E, x0[m], x1[m]))) * f_track
             parallax = rot_res > _PARALLAX_PX and rot_res > _GENERAL_GAIN * e_res

@@ -32,11 +32,13 @@ orbits the person keeps them at one depth, and the fit then says that it cannot 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..keypoint_layout import KEYPOINT_INDEX
+from .intrinsics import default_focal_px
 
 # candidates, times the guess (5 % apart): diagonal fields of view from 120 deg (an action
 # camera's wide lens) to 20 deg (a short telephoto)
@@ -343,3 +345,14 @@ def choose_focal(
     if est.focal_px is None:
         return float(focal_px), "image-size guess"
     return est.focal_px, "person"
+
+
+def focal_guess_warning(width: int, height: int) -> str:
+    """What to tell the user when the focal length is the image-size guess (an import warning)."""
+    fov = math.degrees(2 * math.atan(width / (2 * default_focal_px(width, height))))
+    return (
+        "No focal length was given and this video does not measure one (the camera turns too little, "
+        f"and the person does not tell it): the import assumes a {fov:.0f} degree horizontal field of "
+        "view. Distances toward and away from the camera scale with it; give the lens if you know it "
+        "(--fov DEG or --focal PX on the command line, Focal Length in the import options)."
+    )

@@ -31,7 +31,7 @@ from ..errors import InputFormatError, NoPersonError, PersonIndexError
 from ..progress import CancelToken, ProgressFn, no_progress, scaled
 from .camera_motion import TRACK_WIDTH, CameraMotion, FeatureTracker, PairSolver
 from .camera_sources import static_camera
-from .focal_from_person import choose_focal
+from .focal_from_person import choose_focal, focal_guess_warning
 from .intrinsics import resolve_focal_px
 from .keypoint_correction import correct_keypoints
 from .keypoint_files import keypoints_for_frames, load_keypoints
@@ -451,6 +451,8 @@ def run_frontend(
         cancel.check()
     # no focal length given and the frame pairs had no answer: the person on the floor may tell
     f, focal_source = choose_focal(f, guessed, camera, kp2d, person_valid, (W, H), info.fps)
+    if focal_source == "image-size guess":
+        warnings.append(focal_guess_warning(W, H))
     progress("Perception", 1.0)
     t_end = time.perf_counter()
     timings = {
