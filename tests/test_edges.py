@@ -26,8 +26,9 @@ from watch_blender.core.import_options import ImportOptions, check_focal_for_wid
 from watch_blender.core.perception import keypoint_files
 from watch_blender.core.perception.camera_sources import read_gyro_csv
 from watch_blender.core.perception.frontend import run_frontend
+from watch_blender.core.perception.video import check_local_video
 from watch_blender.core.result import KEYS, check_arrays, load_result, save_result
-from watch_blender.core.safe_paths import check_local_video, is_remote_path
+from watch_blender.core.safe_paths import is_remote_path
 
 ROOT = Path(__file__).resolve().parents[1]
 

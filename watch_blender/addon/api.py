@@ -126,7 +126,7 @@ def import_result(
     (addon.export; bvh_up 'Y' for the usual Y-up BVH axes). camera_source and seconds_before (time already spent, e.g. in the
     pipeline) go into the import's summary (addon.import_summary), and so does saved_as,
     the .npz that holds ``result`` when it is given as a Result. video_info: video_path's
-    core.safe_paths.probe_local_video when the caller has it (import_video: not probed again).
+    core.perception.video.probe_local_video when the caller has it (import_video: not probed again).
 
     Every output path is checked before anything else (addon.outputs): a folder, a wrong
     extension or an unwritable place fails at once; the files are written to temporaries and moved
@@ -210,7 +210,7 @@ def analyse_video(
 ) -> result_io.Result:
     """Video -> Result with the pipeline (no bpy involved; safe in a worker thread).
 
-    info: the video's core.safe_paths.probe_local_video when the caller has it (an import that
+    info: the video's core.perception.video.probe_local_video when the caller has it (an import that
     also builds the scene probes the file once and passes it here and to import_result).
     """
     from ..core import safe_paths
@@ -265,9 +265,9 @@ def import_video(
         if result is not None:
             res = result_io.load_result(result)
         else:
-            from ..core import safe_paths
+            from ..core.perception import video
 
-            video_info = safe_paths.probe_local_video(path, "video file")
+            video_info = video.probe_local_video(path, "video file")
             res = analyse_video(path, opts, progress_fn, cancel, info=video_info)
         timings = {"pipeline": time.monotonic() - t0}
         save_result = paths["save_result"]

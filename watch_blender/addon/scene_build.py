@@ -114,22 +114,23 @@ def resolve_video(
     from the file): it is used only if it is an existing regular local file that decodes as video,
     never a network (UNC) path or URL (core.safe_paths).
 
-    info: video_path's probe (core.safe_paths.probe_local_video) when the import has it: the file
+    info: video_path's probe (core.perception.video.probe_local_video) when the import has it: the file
     decoded already, so it is only checked to be a local file, not probed a second time.
     """
     from ..core import safe_paths as safe
+    from ..core.perception import video
 
     if video_path:
         path = safe.check_local_file(video_path, "video", errors.VideoError)  # no UNC path or URL
         if info is not None and os.path.abspath(info.path) == path:
             return path
-        return safe.check_local_video(path)
+        return video.check_local_video(path)
     beside = None
     if result_path and result.source and not safe.is_remote_path(result.source):
         name = os.path.basename(result.source.replace("\\", "/"))
         beside = os.path.join(os.path.dirname(os.path.abspath(result_path)), name)
     for cand in (result.source, beside):
-        found = safe.local_video_or_none(cand)
+        found = video.local_video_or_none(cand)
         if found:
             return found
     return None

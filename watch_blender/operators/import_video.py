@@ -51,10 +51,10 @@ PERSON_ITEMS = [
 def _analyse(path: str, opts: options_mod.ImportOptions, info, progress_fn, cancel):
     """(the video's VideoInfo, its Result): the video probed here unless import_options did (the
     scene camera), then passed down to the pipeline and to the scene, so an import probes it once."""
-    from ..core import safe_paths
+    from ..core.perception import video
 
     if info is None:
-        info = safe_paths.probe_local_video(path, "video file")
+        info = video.probe_local_video(path, "video file")
     return info, api.analyse_video(path, opts, progress_fn, cancel, info=info)
 
 

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..errors import VideoError
+from ..errors import VideoError, WatchError
 from ..progress import CancelToken, ProgressFn, no_progress
+from ..safe_paths import check_local_file, is_remote_path
 
 _IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".exr", ".gif"}
 _ROTATE_CODES = {90: cv2.ROTATE_90_CLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_COUNTERCLOCKWISE}
@@ -49,8 +50,6 @@ def _fourcc_name(code: float) -> str:
 
 
 def _open(path: str) -> cv2.VideoCapture:
-    from ..safe_paths import is_remote_path
-
     if is_remote_path(path):  # before any file-system call (a UNC path would contact its host)
         raise VideoError(
             f"'{path}' is a network path or URL; WATCH reads local video files only. Copy the video to "
@@ -220,3 +219,24 @@ def iter_frames(
         progress(stage, 1.0)
     finally:
         cap.release()
+
+
+def probe_local_video(path: str | os.PathLike, what: str = "video") -> VideoInfo:
+    """check_local_file, then the file's probe_video (it must decode as a video: its first frame is
+    read); ``.path`` is absolute. An import calls this once and passes the VideoInfo down."""
+    return probe_video(check_local_file(path, what, VideoError))
+
+
+def check_local_video(path: str | os.PathLike, what: str = "video") -> str:
+    """probe_local_video's absolute path, for callers that need only to know the file is a video."""
+    return probe_local_video(path, what).path
+
+
+def local_video_or_none(path: str | os.PathLike | None) -> str | None:
+    """check_local_video, or None instead of an error (for candidate paths such as a Result's source)."""
+    if not path:
+        return None
+    try:
+        return check_local_video(path)
+    except WatchError:
+        return None
