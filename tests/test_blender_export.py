@@ -155,6 +155,9 @@ def test_summary_is_stored_on_the_collection_and_survives_saving(imported, tmp_p
     assert s["frames"] == 40 and s["fps"] == 30.0 and s["camera_source"] == "RESULT"
     assert s["person_ratio"] == pytest.approx(res.valid.mean())
     assert s["camera_motion"] == "moving" and s["seconds"] > 0  # the known camera walks
+    fov = np.degrees(2 * np.arctan(res.image_size[0] / (2 * res.focal_px)))
+    assert s["focal_px"] == pytest.approx(res.focal_px) and s["fov_deg"] == pytest.approx(fov)
+    assert f"Lens: {fov:.0f} deg horizontal ({res.focal_px:.0f} px)" in import_summary.summary_lines(s)
     assert import_summary.last_import() == coll and import_summary.armature_of(coll) == arm
     path = str(tmp_path / "saved.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)

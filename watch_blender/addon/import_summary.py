@@ -18,7 +18,17 @@ import bpy
 from ..core import result as result_io
 
 SCENE_KEY = "watch_last_import"
-_KEYS = ("frames", "fps", "seconds", "person_ratio", "camera_motion", "camera_source", "warnings")
+_KEYS = (
+    "frames",
+    "fps",
+    "seconds",
+    "person_ratio",
+    "camera_motion",
+    "camera_source",
+    "fov_deg",
+    "focal_px",
+    "warnings",
+)
 _RESULTS: dict[int, result_io.Result] = {}  # collection session_uid -> its Result (this session only)
 
 
@@ -43,6 +53,8 @@ def store(
         "person_ratio": float(s["person_ratio"]),
         "camera_motion": s["camera_motion"],
         "camera_source": str(camera_source),
+        "fov_deg": float(s["fov_deg"]),
+        "focal_px": float(s["focal_px"]),
     }
     for k, v in values.items():
         collection["watch_" + k] = v
@@ -108,9 +120,12 @@ def summary_lines(s: dict) -> list[str]:
     """Short lines for the sidebar panel."""
     if not s:
         return []
-    return [
+    lines = [
         f"{s['frames']} frames at {s['fps']:.3g} fps ({s['frames'] / s['fps']:.1f} s of video)",
         f"Person found in {100 * s['person_ratio']:.0f}% of frames",
         f"Camera: {s['camera_motion']} ({str(s['camera_source']).lower().replace('_', ' ')})",
-        f"Import took {s['seconds']:.1f} s",
-    ] + [f"Warning: {w}" for w in str(s.get("warnings") or "").split("\n") if w]
+    ]
+    if s.get("fov_deg"):  # imports saved before the lens was summarised have none
+        lines.append(f"Lens: {s['fov_deg']:.0f} deg horizontal ({s['focal_px']:.0f} px)")
+    lines.append(f"Import took {s['seconds']:.1f} s")
+    return lines + [f"Warning: {w}" for w in str(s.get("warnings") or "").split("\n") if w]

@@ -451,9 +451,11 @@ def camera_motion_kind(cam_R: np.ndarray, cam_t: np.ndarray) -> tuple[str, float
 
 def result_summary(result: Result) -> dict:
     """What a user wants to know of an import: frames, fps, seconds of video, the share of frames
-    in which the person was found, and how the camera moved (see :func:`camera_motion_kind`)."""
+    in which the person was found, how the camera moved (see :func:`camera_motion_kind`) and its
+    lens (focal length in pixels and the horizontal field of view it makes)."""
     kind, span, travel = camera_motion_kind(result.cam_R, result.cam_t)
     T = result.num_frames
+    width = float(result.image_size[0])
     return {
         "frames": T,
         "fps": result.fps,
@@ -462,4 +464,6 @@ def result_summary(result: Result) -> dict:
         "camera_motion": kind,
         "camera_rotation_deg": span,
         "camera_travel_m": travel,
+        "focal_px": float(result.focal_px),
+        "fov_deg": float(np.degrees(2.0 * np.arctan(width / (2.0 * float(result.focal_px))))),
     }
