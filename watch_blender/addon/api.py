@@ -211,11 +211,12 @@ def analyse_video(
     """Video -> Result with the pipeline (no bpy involved; safe in a worker thread).
 
     info: the video's core.perception.video.probe_local_video when the caller has it (an import that
-    also builds the scene probes the file once and passes it here and to import_result).
+    also builds the scene probes the file once and passes it here and to import_result); else the
+    file is checked and probed here, once, and the pipeline takes that probe.
     """
-    from ..core import safe_paths
+    from ..core.perception import video
 
-    safe_paths.check_local_file(path, "video file", errors.VideoError)
+    info = info if info is not None else video.probe_local_video(path, "video file")
     cancel = cancel or progress.CancelToken()
     return job_runner.run_pipeline(path, options.validate(), progress_fn, cancel, info=info)
 

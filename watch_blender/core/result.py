@@ -455,7 +455,6 @@ def result_summary(result: Result) -> dict:
     lens (focal length in pixels and the horizontal field of view it makes)."""
     kind, span, travel = camera_motion_kind(result.cam_R, result.cam_t)
     T = result.num_frames
-    width = float(result.image_size[0])
     return {
         "frames": T,
         "fps": result.fps,
@@ -465,5 +464,5 @@ def result_summary(result: Result) -> dict:
         "camera_rotation_deg": span,
         "camera_travel_m": travel,
         "focal_px": float(result.focal_px),
-        "fov_deg": float(np.degrees(2.0 * np.arctan(width / (2.0 * float(result.focal_px))))),
+        "fov_deg": float(np.degrees(frames.focal_to_fov(result.focal_px, result.image_size[0]))),
     }

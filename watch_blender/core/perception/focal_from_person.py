@@ -32,11 +32,11 @@ orbits the person keeps them at one depth, and the fit then says that it cannot 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..frames import focal_to_fov
 from ..keypoint_layout import KEYPOINT_INDEX
 from .intrinsics import default_focal_px
 
@@ -349,7 +349,7 @@ def choose_focal(
 
 def focal_guess_warning(width: int, height: int) -> str:
     """What to tell the user when the focal length is the image-size guess (an import warning)."""
-    fov = math.degrees(2 * math.atan(width / (2 * default_focal_px(width, height))))
+    fov = np.degrees(focal_to_fov(default_focal_px(width, height), width))
     return (
         "No focal length was given and this video does not measure one (the camera turns too little, "
         f"and the person does not tell it): the import assumes a {fov:.0f} degree horizontal field of "
